@@ -1,0 +1,195 @@
+"""The MCA integrator: time step selection, the step loop, energies and reactions.
+
+``Integrator`` owns a :class:`~mcaframe.system.System` and a :class:`~mcaframe.model.Model` (the
+composed laws).  Python runs here only between kernel calls (neighbour rebuilds, output cadence);
+each kernel call advances many steps in compiled code.
+
+Time step: the undamped hexagonal MCA lattice with rotations is stable up to about
+``0.5 d / c_p`` (measured, see ``tests/test_stability.py``; ``c_p`` the plane-strain P-wave speed).
+The default is ``dt = 0.25 d / c_p``; an explicit ``dt`` above ``DT_LIMIT d / c_p`` is refused.
+
+Damping (both optional, default off):
+
+* ``damping`` = zeta, a Kelvin-Voigt dashpot on every bonded or touching pair with relaxation
+  time ``zeta d / c_p``: the highest lattice mode (angular frequency ~ 2 c_p / d) is damped at
+  about ``zeta`` of critical, long waves hardly at all.  Physical meaning: internal friction
+  (viscosity ``eta = zeta (K + 4G/3) d / c_p``).
+* ``drag`` = a background viscous drag rate [1/s] on every free element (``F -= m * drag * v``),
+  used to relax quasi-static tests; it is not a material property.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from typing import Callable
+
+import numpy as np
+
+from . import layout as L
+from .errors import UnstableTimeStep
+from .kernel import (C_ADH_INTER, C_DRAG, C_LX, C_LY, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
+                     C_STOP_BREAK, C_TVISC, N_CTRL)
+from .snapshot import Snapshot
+
+DT_LIMIT = 0.5      # stable up to 0.5 d/c_p (hexagonal packing, with rotations)
+DT_DEFAULT = 0.25   # default safety factor
+
+
+class Integrator:
+    def __init__(self, system, model, *, dt: float | None = None, dt_factor: float = DT_DEFAULT,
+                 damping: float = 0.0, drag: float = 0.0, ramp_time: float = 0.0,
+                 mean_stress_iterations: int = 2, parallel: bool = False,
+                 stop_on_break: bool = False, source: str = "", dt_key: str = "run.dt"):
+        self.sys = system
+        self.model = model
+        mat = system.scene.materials
+        cp = max(m.p_wave_speed(system.plane) for m in mat)
+        self.cp = cp
+        self.dt_crit = DT_LIMIT * system.d / cp
+        if dt is None:
+            if not (0.0 < dt_factor <= DT_LIMIT):
+                raise UnstableTimeStep(f"time-step factor must be in (0, {DT_LIMIT}] of d/c_p",
+                                       file=source, key="run.dt_factor", value=dt_factor,
+                                       allowed=f"0 < dt_factor <= {DT_LIMIT}")
+            dt = dt_factor * system.d / cp
+        elif dt > self.dt_crit or dt <= 0.0:
+            raise UnstableTimeStep(
+                f"time step {dt:.3e} s is above the stability limit {self.dt_crit:.3e} s "
+                f"(= {DT_LIMIT} d/c_p with d = {system.d:.3e} m, c_p = {cp:.1f} m/s)",
+                file=source, key=dt_key, value=dt, allowed=f"0 < dt <= {self.dt_crit:.3e} s")
+        self.dt = float(dt)
+        self.t = 0.0
+        self.step = 0
+        self.kernel = model.kernel(parallel=parallel)
+        system.adh_range = model.adhesion_range()
+        system.skin = max(system.skin, 0.1 * system.d)
+        ctrl = np.zeros(N_CTRL)
+        ctrl[C_LX], ctrl[C_LY] = system.box
+        ctrl[C_RAMP] = ramp_time
+        ctrl[C_NITER] = mean_stress_iterations
+        ctrl[C_TVISC] = damping * system.d / cp
+        ctrl[C_SKIN2] = (0.5 * system.skin) ** 2
+        ctrl[C_ADH_INTER] = 1.0 if model.adhesion_interbody_only else 0.0
+        ctrl[C_DRAG] = drag
+        ctrl[C_PMOD] = max(m.p_wave_modulus(system.plane) for m in mat)
+        ctrl[C_STOP_BREAK] = 1.0 if stop_on_break else 0.0
+        self.ctrl = ctrl
+        self.acc = np.zeros(len(L.ACC_FIELDS))
+        self.ke_presc0 = self._ke(prescribed=True)
+        self._ke0 = self._ke()
+        self._el0 = 0.0
+        if model.adhesion_range() > 0.0:
+            system.rebuild()
+
+    # ---------------------------------------------------------------------------------------
+    def advance(self, nsteps: int) -> int:
+        """Advance exactly ``nsteps`` steps (rebuilding the neighbour list as needed).  Returns
+        the number of bonds broken meanwhile."""
+        s = self.sys
+        b0 = self.acc[L.ABROKEN]
+        left = int(nsteps)
+        while left > 0:
+            done = self.kernel(left, self.dt, self.t, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
+                               self.ctrl, *self.model.param_arrays(), self.acc)
+            self.t += done * self.dt
+            self.step += done
+            left -= done
+            if left > 0 or self._moved():
+                s.rebuild()
+        if not np.isfinite(s.E[L.EX]).all():
+            raise FloatingPointError(f"the state became non-finite by step {self.step}")
+        return int(self.acc[L.ABROKEN] - b0)
+
+    def _moved(self) -> bool:
+        E = self.sys.E
+        dx = E[L.EX] - E[L.EX0]
+        dy = E[L.EY] - E[L.EY0]
+        Lx, Ly = self.sys.box
+        if Lx > 0:
+            dx -= Lx * np.floor(dx / Lx + 0.5)
+        if Ly > 0:
+            dy -= Ly * np.floor(dy / Ly + 0.5)
+        return bool((dx * dx + dy * dy).max() > self.ctrl[C_SKIN2])
+
+    def run(self, nsteps: int, every: int = 0, callback: Callable[["Integrator"], None] | None = None,
+            progress: Callable[[int, int, float], None] | None = None):
+        """Run ``nsteps`` steps, calling ``callback(self)`` every ``every`` steps."""
+        t0 = _time.perf_counter()
+        chunk = every if every > 0 else nsteps
+        done = 0
+        while done < nsteps:
+            k = min(chunk, nsteps - done)
+            self.advance(k)
+            done += k
+            if callback is not None:
+                callback(self)
+            if progress is not None:
+                progress(done, nsteps, _time.perf_counter() - t0)
+
+    # --- observables ------------------------------------------------------------------------
+    def _ke(self, prescribed: bool | None = None) -> float:
+        E, EI = self.sys.E, self.sys.EI
+        ke = 0.5 * E[L.EMASS] * (E[L.EVX] ** 2 + E[L.EVY] ** 2) + 0.5 * E[L.EJ] * E[L.EOM] ** 2
+        if prescribed is None:
+            return float(ke.sum())
+        m = EI[L.IBC] != 0
+        return float(ke[m].sum() if prescribed else ke[~m].sum())
+
+    def elastic_energy(self) -> float:
+        """Sum over elements of Omega h [ s:s / (4G) + sigma_m^2 / (2K) ] (3D compliance of the
+        element average stress, sigma_zz included; exact for plane strain and plane stress)."""
+        E, EI, MAT = self.sys.E, self.sys.EI, self.sys.MAT
+        mat = EI[L.IMAT]
+        G, K = MAT[mat, L.MG], MAT[mat, L.MK]
+        sxx, syy, sxy, szz = E[L.ESXX], E[L.ESYY], E[L.ESXY], E[L.ESZZ]
+        m3 = (sxx + syy + szz) / 3.0
+        ss = (sxx - m3) ** 2 + (syy - m3) ** 2 + (szz - m3) ** 2 + 2.0 * sxy ** 2
+        vol = E[L.EMASS] / MAT[mat, L.MRHO]
+        return float((vol * (ss / (4.0 * G) + m3 ** 2 / (2.0 * K))).sum())
+
+    def energies(self) -> dict[str, float]:
+        a = self.acc
+        ke = self._ke()
+        ke_p = self._ke(prescribed=True)
+        el = self.elastic_energy()
+        out = {
+            "kinetic": ke,
+            "elastic": el,
+            "plastic_dissipation": float(a[L.APLAS]),
+            "fracture_energy": float(a[L.AFRAC]),
+            "adhesion_work": float(a[L.AADH]),
+            "friction_dissipation": float(a[L.AFRIC]),
+            "contact_dissipation": float(a[L.ACONT]),
+            "damping_dissipation": float(a[L.ADAMP]),
+            "internal_work": float(a[L.AWINT]),
+            "external_work": float(a[L.AWEXT]) + ke_p - self.ke_presc0,
+        }
+        parts = (el - self._el0 + ke - self._ke0 + out["plastic_dissipation"] + out["fracture_energy"]
+                 + out["adhesion_work"] + out["friction_dissipation"] + out["contact_dissipation"]
+                 + out["damping_dissipation"])
+        out["balance_residual"] = out["external_work"] - parts
+        return out
+
+    def reactions(self) -> dict[str, float]:
+        a = self.acc
+        return {"fixed_fx": float(a[L.ARXF]), "fixed_fy": float(a[L.ARYF]),
+                "driven_fx": float(a[L.ARXD]), "driven_fy": float(a[L.ARYD])}
+
+    def snapshot(self, event: str = "cadence", scalars: dict | None = None) -> Snapshot:
+        E, EI, PF, PI = self.sys.E, self.sys.EI, self.sys.PF, self.sys.PI
+        el = {
+            "x": np.stack([E[L.EX], E[L.EY]], axis=1).copy(),
+            "v": np.stack([E[L.EVX], E[L.EVY]], axis=1).copy(),
+            "theta": E[L.ETH].copy(), "omega": E[L.EOM].copy(), "radius": E[L.ERAD].copy(),
+            "body": EI[L.IBODY].copy(), "group": EI[L.IGROUP].astype(np.int8),
+            "material": EI[L.IMAT].copy(),
+            "stress": np.stack([E[L.ESXX], E[L.ESYY], E[L.ESXY]], axis=1).copy(),
+            "szz": E[L.ESZZ].copy(), "sm": E[L.ESM].copy(), "seq": E[L.ESEQ].copy(),
+            "eps_p": E[L.EEPS].copy(),
+        }
+        state = PI[L.QSTATE].astype(np.int8).copy()
+        far = (state == 2) & (PI[L.QSUB] == L.OPEN) & (PF[L.PGAP] > self.model.adhesion_range())
+        state[far] = 0
+        pairs = {"pi": PI[L.QI].copy(), "pj": PI[L.QJ].copy(), "state": state}
+        return Snapshot(step=self.step, time=self.t, elements=el, pairs=pairs,
+                        scalars=dict(scalars or {}), box=self.sys.box, event=event)

@@ -1,0 +1,145 @@
+"""The model: the laws a scene uses, their resolved parameters, and the composed kernel.
+
+Parameters are plain float64 arrays handed to the kernel at run time, so changing sigma_0, mu or
+K_e between runs reuses the compiled kernel (no recompilation in a sweep).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import kernel as _kernel
+from .errors import UserError
+from .laws import FAMILIES, Law
+from .registry import laws as _laws
+from .units import to_si
+
+_EMPTY = np.zeros(1)
+
+
+@dataclass
+class Model:
+    laws: dict[str, Law | None]
+    params: dict[str, np.ndarray] = field(default_factory=dict)
+    adhesion_interbody_only: bool = False
+
+    def law(self, family: str) -> Law | None:
+        return self.laws.get(family)
+
+    def functions(self, family: str):
+        law = self.laws.get(family)
+        return None if law is None else law.functions
+
+    def kernel(self, parallel: bool = False):
+        el = self.laws.get("elasticity")
+        many = True if el is None else bool(el.options.get("many_body", True))
+        return _kernel.compose(self.functions("plasticity"), self.functions("fracture"),
+                               self.functions("adhesion"), self.functions("friction"),
+                               many_body=many, parallel=parallel)
+
+    def param_arrays(self):
+        return tuple(self.params.get(f, _EMPTY) for f in ("plasticity", "fracture", "adhesion", "friction"))
+
+    def adhesion_range(self) -> float:
+        law = self.laws.get("adhesion")
+        if law is None:
+            return 0.0
+        return float(law.range(self.params["adhesion"]))
+
+    def param(self, family: str, name: str) -> float:
+        law = self.laws[family]
+        for k, p in enumerate(law.params):
+            if p.name == name:
+                return float(self.params[family][k])
+        raise KeyError(name)
+
+    def set_param(self, family: str, name: str, value: float):
+        """Change a parameter in place (no recompilation)."""
+        law = self.laws[family]
+        for k, p in enumerate(law.params):
+            if p.name == name:
+                if not p.in_range(value):
+                    raise UserError("parameter out of range", key=f"laws.{family}.{name}",
+                                    value=value, allowed=p.allowed())
+                self.params[family][k] = value
+                return
+        raise KeyError(name)
+
+    def describe(self) -> dict:
+        out = {}
+        for fam in FAMILIES:
+            law = self.laws.get(fam)
+            if law is None:
+                out[fam] = {"law": "none"}
+                continue
+            d = {"law": law.name}
+            for k, p in enumerate(law.params):
+                d[p.name] = float(self.params[fam][k])
+            out[fam] = d
+        return out
+
+
+def build_model(laws_table: dict, material: dict, *, source: str = "") -> Model:
+    """Resolve ``[laws.<family>]`` tables (``law = "<name>"`` + parameters) into a Model.
+
+    Missing families default to the paper's elasticity and ``none`` for the others."""
+    laws_table = dict(laws_table or {})
+    unknown = set(laws_table) - set(FAMILIES) - {"adhesion_pairs"}
+    if unknown:
+        k = sorted(unknown)[0]
+        raise UserError("unknown law family", file=source, key=f"laws.{k}", value=k,
+                        allowed=", ".join(FAMILIES))
+    chosen: dict[str, Law | None] = {}
+    params: dict[str, np.ndarray] = {}
+    for fam in FAMILIES:
+        tab = laws_table.get(fam, {})
+        if isinstance(tab, str):
+            tab = {"law": tab}
+        if not isinstance(tab, dict):
+            raise UserError("a law family must be a table with a 'law' key", file=source,
+                            key=f"laws.{fam}", value=tab, allowed='[laws.' + fam + '] law = "..."')
+        name = tab.get("law", "many_body" if fam == "elasticity" else "none")
+        if name == "none":
+            if fam == "elasticity":
+                raise UserError("elasticity cannot be switched off", file=source,
+                                key="laws.elasticity.law", value=name,
+                                allowed=", ".join(sorted(_laws(fam))))
+            chosen[fam] = None
+            continue
+        available = _laws(fam)
+        if name not in available:
+            raise UserError(f"unknown {fam} law", file=source, key=f"laws.{fam}.law", value=name,
+                            allowed=", ".join(["none"] + sorted(available)) if fam != "elasticity"
+                            else ", ".join(sorted(available)))
+        law = available[name]
+        known = {p.name for p in law.params} | {"law"}
+        extra = sorted(set(tab) - known)
+        if extra:
+            raise UserError(f"unknown parameter for {fam} law '{name}'", file=source,
+                            key=f"laws.{fam}.{extra[0]}", value=tab[extra[0]],
+                            allowed=", ".join(sorted(known - {"law"})) or "no parameters")
+        vals = []
+        for p in law.params:
+            if p.name in tab:
+                raw, key = tab[p.name], f"laws.{fam}.{p.name}"
+            elif p.material_key and p.material_key in material:
+                raw, key = material[p.material_key], f"material.{p.material_key}"
+            elif p.default is not None:
+                raw, key = p.default, f"laws.{fam}.{p.name}"
+            else:
+                where = f"laws.{fam}.{p.name}" + (f" or material.{p.material_key}" if p.material_key else "")
+                raise UserError(f"missing parameter of {fam} law '{name}'", file=source, key=where,
+                                allowed=f"a value in {p.allowed()}")
+            v = to_si(raw, p.unit, source=source, key=key)
+            if not p.in_range(v):
+                raise UserError("parameter out of range", file=source, key=key, value=raw,
+                                allowed=p.allowed())
+            vals.append(v)
+        chosen[fam] = law
+        params[fam] = np.array(vals if vals else [0.0], dtype=np.float64)
+    inter = laws_table.get("adhesion_pairs", "all")
+    if inter not in ("all", "interbody"):
+        raise UserError("unknown adhesion pair selection", file=source, key="laws.adhesion_pairs",
+                        value=inter, allowed="all, interbody")
+    return Model(chosen, params, adhesion_interbody_only=(inter == "interbody"))

@@ -1,0 +1,166 @@
+"""The recorder interface and the per-element fields every recorder writes.
+
+A recorder turns a stream of :class:`mcaframe.snapshot.Snapshot` objects into a file.  The solver
+drives it like this::
+
+    rec = RecorderClass(path, options, run_info)
+    try:
+        for snapshot in ...:          # every cadence frame, every bond break, and the final state
+            rec.write(snapshot)
+    finally:
+        rec.close()                   # always, also on error or KeyboardInterrupt
+
+Recorders are found through the ``mcaframe_recorders`` plugin hook; the class attribute
+:attr:`Recorder.name` is the ``[outputs]`` key that selects one (``"mcap"``, ``"rerun"``).
+
+The element fields written per frame (all stored as float32, so they read back bit-exactly as
+``np.float32(snapshot_value)``) are listed in :data:`ELEMENT_FIELDS`.
+"""
+from __future__ import annotations
+
+import abc
+import json
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from mcaframe.snapshot import Snapshot
+
+#: Per-element fields of a recorded frame, in this order.  ``x``/``y`` are the centre
+#: position, ``vx``/``vy`` the velocity; ``fragment`` is 0/1 (0 when the snapshot has no
+#: ``"fragment"`` element field).  Every one is stored as float32.
+ELEMENT_FIELDS: tuple[str, ...] = (
+    "x", "y", "vx", "vy", "theta", "omega", "radius",
+    "eps_p", "seq", "sm", "body", "fragment",
+)
+
+#: Keys of a frame's scalar record that are not taken from ``snapshot.scalars``.
+RESERVED_SCALAR_KEYS = ("step", "time", "event")
+
+FORMAT_VERSION = "1"
+
+
+def element_fields(snap: Snapshot) -> dict[str, np.ndarray]:
+    """The recorded per-element fields of ``snap``: name -> (N,) float32 (fresh arrays).
+
+    Raises ``KeyError`` naming the missing element key if the snapshot lacks one of the
+    documented element fields (``fragment`` is optional and defaults to 0).
+    """
+    el = snap.elements
+    n = snap.n_elements
+    x = np.asarray(el["x"])
+    v = np.asarray(_need(el, "v"))
+    out = {
+        "x": x[:, 0].astype(np.float32),
+        "y": x[:, 1].astype(np.float32),
+        "vx": v[:, 0].astype(np.float32),
+        "vy": v[:, 1].astype(np.float32),
+    }
+    for k in ("theta", "omega", "radius", "eps_p", "seq", "sm", "body"):
+        out[k] = np.asarray(_need(el, k)).reshape(n).astype(np.float32)
+    if "fragment" in el:
+        out["fragment"] = np.asarray(el["fragment"]).reshape(n).astype(np.float32)
+    else:
+        out["fragment"] = np.zeros(n, np.float32)
+    return {k: out[k] for k in ELEMENT_FIELDS}
+
+
+def _need(el: dict, key: str):
+    try:
+        return el[key]
+    except KeyError:
+        raise KeyError(f"Snapshot.elements has no field {key!r} (recorders need: "
+                       f"x, v, theta, omega, radius, eps_p, seq, sm, body)") from None
+
+
+def scalar_record(snap: Snapshot) -> dict[str, Any]:
+    """The per-frame scalar record: ``step``, ``time`` (float64 s), ``event`` and every entry of
+    ``snap.scalars`` as a float (non-finite values become ``None``; a scalar whose name collides
+    with a reserved key is stored as ``"scalar_<name>"``)."""
+    rec: dict[str, Any] = {"step": int(snap.step), "time": float(snap.time), "event": str(snap.event)}
+    for k, v in snap.scalars.items():
+        k = str(k)
+        if k in RESERVED_SCALAR_KEYS:
+            k = "scalar_" + k
+        f = float(v)
+        rec[k] = f if math.isfinite(f) else None
+    return rec
+
+
+def run_info_strings(run_info: dict, options: dict, recorder: str) -> dict[str, str]:
+    """``run_info`` flattened to a ``str -> str`` map (JSON where the value is structured)."""
+    out = {"format": f"mcaframe-{recorder}", "format_version": FORMAT_VERSION,
+           "options": json.dumps(options, sort_keys=True, default=str)}
+    for k, v in run_info.items():
+        out[str(k)] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
+    return out
+
+
+class Recorder(abc.ABC):
+    """Abstract recorder.
+
+    Subclasses set :attr:`name` and implement the three methods.  A recorder must never
+    execute anything read from a file, must accept every :class:`Snapshot` the solver produces,
+    and must leave a readable file behind even when :meth:`close` is never reached (periodic
+    flushing; see each recorder's documentation for what survives ``kill -9``).
+    """
+
+    #: The ``[outputs]`` key that selects this recorder.
+    name: str = ""
+    #: The usual file suffix (informative; the solver chooses the path).
+    suffix: str = ""
+
+    @abc.abstractmethod
+    def __init__(self, path: pathlib.Path, options: dict, run_info: dict):
+        """Open ``path`` for writing (overwriting it).
+
+        ``options`` is the recipe's ``[outputs]`` table (unknown keys are ignored, wrong values
+        raise :class:`mcaframe.errors.UserError`); ``run_info`` holds ``recipe`` (the resolved
+        recipe, JSON-serialisable), ``versions``, ``thickness``, ``density`` and ``dt`` and is
+        stored in the file's metadata.
+        """
+
+    @abc.abstractmethod
+    def write(self, snapshot: Snapshot) -> None:
+        """Record one frame.  Called for every cadence frame and for ``snapshot.event`` equal to
+        ``"bond_break"`` or ``"final"``.  The snapshot's arrays are copied before returning."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Finish the file (index, footer).  Always called, also after an error; idempotent."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def option(options: dict, key: str, default, kind, *, recorder: str, check=None, allowed: str = ""):
+    """Read ``options[key]`` as ``kind`` or raise a UserError naming ``outputs.<key>``."""
+    from mcaframe.errors import UserError
+
+    if key not in options:
+        return default
+    v = options[key]
+    try:
+        if kind is bool:
+            if not isinstance(v, bool):
+                raise TypeError
+            out = v
+        elif kind is int:
+            if isinstance(v, bool) or int(v) != v:
+                raise TypeError
+            out = int(v)
+        else:
+            out = kind(v)
+    except (TypeError, ValueError):
+        raise UserError(f"{recorder} recorder: wrong value", key=f"outputs.{key}", value=v,
+                        allowed=allowed or kind.__name__) from None
+    if check is not None and not check(out):
+        raise UserError(f"{recorder} recorder: wrong value", key=f"outputs.{key}", value=v,
+                        allowed=allowed)
+    return out

@@ -1,0 +1,200 @@
+"""Rerun recorder: a headless ``.rrd`` file written through ``rr.RecordingStream(...).save``.
+
+Entities (timelines ``step`` = sequence, ``sim_time`` = duration; the wall-clock ``log_time``
+timeline is switched off):
+
+``elements``   ``Points2D`` (positions float32, colours from the field ``color_by``; radii logged
+               once as static data, again if N changes) plus, on the same row, ``AnyValues``:
+               every field of :data:`~mcaframe.recorders.base.ELEMENT_FIELDS` except x, y as raw
+               float32 (positions come from ``Points2D:positions``), ``time_s`` (float64, exact
+               simulated time), ``event`` and ``scalars_json`` (the frame's scalar record as JSON).
+``bonds``      ``LineStrips2D`` of the bonded pairs plus ``AnyValues`` ``bond_i``/``bond_j``
+               (int32).  Logged before the frame's ``elements`` row on the first frame, whenever the
+               bonded set changed, every ``bonds_every`` frames and on the final frame.
+``scalars/<name>``  ``Scalars`` time series of every snapshot scalar (for the viewer's plots).
+
+Recording property ``mcaframe``: recipe, versions, thickness, density, dt and options as strings.
+
+Crash behaviour: ``rec.flush()`` runs at least every ``flush_seconds`` (1 s) of wall time, so after
+``kill -9`` everything up to the last flush is on disk; the file then has no footer and may end in a
+torn message, which :mod:`mcaframe.replay` cuts off before reading.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import re
+import time as _time
+import uuid
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+from mcaframe.recorders.base import (ELEMENT_FIELDS, Recorder, element_fields, option,
+                                     run_info_strings, scalar_record)
+from mcaframe.snapshot import Snapshot
+
+ENTITY_ELEMENTS, ENTITY_BONDS, ENTITY_SCALARS = "elements", "bonds", "scalars"
+#: Element fields stored as AnyValues on ``elements`` (x, y are the Points2D positions).
+ANY_FIELDS: tuple[str, ...] = tuple(f for f in ELEMENT_FIELDS if f not in ("x", "y"))
+APPLICATION_ID = "mcaframe"
+
+
+def _entity_part(name: str) -> str:
+    """A scalar name as one entity-path part (characters other than [A-Za-z0-9_.-] -> '_')."""
+    return re.sub(r"[^A-Za-z0-9_.\-]", "_", name) or "_"
+
+
+def _colormap_lut(name: str = "viridis") -> np.ndarray:
+    import matplotlib
+
+    cmap = matplotlib.colormaps[name]
+    return (np.asarray(cmap(np.linspace(0.0, 1.0, 256))) * 255 + 0.5).astype(np.uint8)
+
+
+def colorize(values: np.ndarray, lut: np.ndarray, lo: float | None = None,
+             hi: float | None = None) -> np.ndarray:
+    """(N,) values -> (N, 4) uint8 RGBA through ``lut``; range [lo, hi] (default: min..max)."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return np.zeros((0, 4), np.uint8)
+    finite = np.isfinite(v)
+    if lo is None:
+        lo = float(v[finite].min()) if finite.any() else 0.0
+    if hi is None:
+        hi = float(v[finite].max()) if finite.any() else 1.0
+    span = hi - lo if hi > lo else 1.0
+    k = np.clip((np.nan_to_num(v, nan=lo) - lo) / span, 0.0, 1.0) * (len(lut) - 1)
+    return lut[k.astype(np.intp)]
+
+
+def segments_arrow(pos: np.ndarray, pairs: np.ndarray) -> pa.Array:
+    """The line segments ``pos[pairs]`` as a ready Arrow ``LineStrip2D`` batch.  Rerun's numpy
+    path walks the strips in a Python loop (~20 ms per 30k bonds); this builds the offsets and
+    values directly (~0.2 ms) and gives the identical Arrow array."""
+    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    flat = np.ascontiguousarray(pos[pairs.reshape(-1)], dtype=np.float32).reshape(-1)
+    values = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=dtype.value_type)
+    offsets = pa.array(np.arange(0, 2 * len(pairs) + 1, 2, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, values, type=dtype)
+
+
+class RerunRecorder(Recorder):
+    """Headless Rerun recording (``.rrd``); see the module documentation for the layout.
+
+    Options (from ``[outputs]``): ``color_by`` (an element field, default ``"eps_p"``),
+    ``color_range`` (``[lo, hi]``, default: each frame's min..max), ``colormap`` (a matplotlib
+    name, default ``"viridis"``), ``bonds_every`` (int >= 1, default 10), ``flush_seconds``
+    (float > 0, default 1.0).
+    """
+
+    name = "rerun"
+    suffix = ".rrd"
+
+    def __init__(self, path: pathlib.Path, options: dict, run_info: dict):
+        from mcaframe.errors import UserError
+
+        options = dict(options or {})
+        self.path = pathlib.Path(path)
+        self.color_by = option(options, "color_by", "eps_p", str, recorder="rerun",
+                               check=lambda v: v in ELEMENT_FIELDS,
+                               allowed=", ".join(ELEMENT_FIELDS))
+        rng = options.get("color_range")
+        if rng is not None:
+            try:
+                lo, hi = (float(rng[0]), float(rng[1]))
+                if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo) or len(rng) != 2:
+                    raise ValueError
+            except (TypeError, ValueError, IndexError, KeyError):
+                raise UserError("rerun recorder: wrong value", key="outputs.color_range",
+                                value=rng, allowed="[lo, hi] with lo < hi") from None
+            self.color_range: tuple[float, float] | None = (lo, hi)
+        else:
+            self.color_range = None
+        cmap = option(options, "colormap", "viridis", str, recorder="rerun")
+        try:
+            self._lut = _colormap_lut(cmap)
+        except (KeyError, ValueError):
+            raise UserError("rerun recorder: unknown colormap", key="outputs.colormap", value=cmap,
+                            allowed="a matplotlib colormap name, e.g. viridis") from None
+        self.bonds_every = option(options, "bonds_every", 10, int, recorder="rerun",
+                                  check=lambda v: v >= 1, allowed="an integer >= 1")
+        self.flush_seconds = option(options, "flush_seconds", 1.0, float, recorder="rerun",
+                                    check=lambda v: v > 0, allowed="seconds > 0")
+
+        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
+        self._rec.save(str(self.path))
+        rr.set_log_time_enabled(False, recording=self._rec)
+        info = run_info_strings(run_info or {}, options, "rerun")
+        self._rec.send_property("mcaframe", rr.AnyValues(**{k: pa.array([v]) for k, v in info.items()}))
+        self._closed = False
+        self._frame = 0
+        self._n_static = -1
+        self._bonds: np.ndarray | None = None
+        self._bonds_frame = -1
+        self._last_flush = _time.monotonic()
+
+    def write(self, snapshot: Snapshot) -> None:
+        if self._closed:
+            raise RuntimeError("RerunRecorder.write() after close()")
+        rec = self._rec
+        fields = element_fields(snapshot)
+        n = len(fields["x"])
+        pos = np.stack([fields["x"], fields["y"]], axis=1)
+        if n != self._n_static:
+            rec.log(ENTITY_ELEMENTS, rr.Points2D.from_fields(radii=fields["radius"]), static=True)
+            self._n_static = n
+
+        rec.set_time("step", sequence=int(snapshot.step))
+        rec.set_time("sim_time", duration=float(snapshot.time))
+
+        bonds = snapshot.bonds()
+        changed = self._bonds is None or not np.array_equal(bonds, self._bonds)
+        if (changed or snapshot.event == "final"
+                or self._frame - self._bonds_frame >= self.bonds_every):
+            width = float(0.1 * np.median(fields["radius"])) if n else 0.0
+            rec.log(ENTITY_BONDS,
+                    rr.LineStrips2D(segments_arrow(pos, bonds), radii=width,
+                                    colors=[170, 170, 170, 255]),
+                    rr.AnyValues(bond_i=pa.array(bonds[:, 0], pa.int32()),
+                                 bond_j=pa.array(bonds[:, 1], pa.int32())))
+            self._bonds, self._bonds_frame = bonds.copy(), self._frame
+
+        srec = scalar_record(snapshot)
+        lo, hi = self.color_range if self.color_range else (None, None)
+        colors = colorize(fields[self.color_by], self._lut, lo, hi)
+        anyv = {k: pa.array(fields[k]) for k in ANY_FIELDS}
+        anyv["time_s"] = pa.array([float(snapshot.time)], pa.float64())
+        anyv["event"] = pa.array([str(snapshot.event)], pa.string())
+        anyv["scalars_json"] = pa.array([json.dumps(srec, allow_nan=False)], pa.string())
+        rec.log(ENTITY_ELEMENTS, rr.Points2D(pos, colors=colors), rr.AnyValues(**anyv))
+
+        for k, v in srec.items():
+            if k in ("step", "time", "event") or v is None:
+                continue
+            rec.log(f"{ENTITY_SCALARS}/{_entity_part(k)}", rr.Scalars(v))
+
+        self._frame += 1
+        now = _time.monotonic()
+        if now - self._last_flush >= self.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        """Push everything logged so far to the file."""
+        if not self._closed:
+            self._rec.flush()
+            self._last_flush = _time.monotonic()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._rec.flush()
+        finally:
+            self._rec.disconnect()
+
+    @property
+    def frames_written(self) -> int:
+        return self._frame

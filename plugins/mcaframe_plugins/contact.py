@@ -1,0 +1,117 @@
+"""Contact laws of unbonded pairs: adhesion (normal, attractive) and friction (tangential).
+
+The core's contact rules: a touching unbonded pair responds elastically in compression, carries
+tension only up to the adhesion traction at zero opening, and then opens; an open pair carries the
+adhesion traction of its opening ``h`` (tracked incrementally from the pair length, so a 1 nm
+range is resolved on 25 um elements), applied as the secant of the adhesion potential over the
+step so that the work of separation is exact however large the step.  Open pairs carry no
+tangential force.  Touching pairs carry at most the friction limit in shear.
+
+Which pairs feel adhesion: every unbonded pair -- the interface between bodies, crack faces,
+fragments -- unless ``[laws] adhesion_pairs = "interbody"`` restricts it to pairs of different
+bodies.
+"""
+import math
+
+import numba as nb
+
+from mcaframe.hookspecs import hookimpl
+from mcaframe.laws import Law, Parameter, StateVar
+
+GAP = StateVar("gap", "pair", "opening of an unbonded pair beyond touching [m]")
+
+
+@nb.njit(inline="always")
+def dugdale_traction(h, p):
+    if h < 0.0 or h > p[1]:
+        return 0.0
+    return p[0]
+
+
+@nb.njit(inline="always")
+def dugdale_potential(h, p):
+    if h <= 0.0:
+        return 0.0
+    return p[0] * min(h, p[1])
+
+
+DUGDALE = Law(
+    family="adhesion", name="dugdale",
+    doc="""Dugdale: constant attraction sigma_0 while the opening is 0 <= h <= delta, zero beyond
+    (seed eq. 7, F = sigma_0 S).  Work of adhesion w = sigma_0 delta.""",
+    params=(
+        Parameter("stress", "Pa", "adhesion stress sigma_0", lo=0.0),
+        Parameter("range", "m", "range delta of the potential", default=1e-9, lo=0.0, lo_open=True),
+    ),
+    functions={"traction": dugdale_traction, "potential": dugdale_potential},
+    state=(GAP,),
+    range=lambda p: float(p[1]),
+)
+
+
+@nb.njit(inline="always")
+def _lj_raw_pot(h, z0):
+    z = z0 + h
+    a = z0 / z
+    return 0.5 * (1.0 - a * a) - 0.125 * (1.0 - a ** 8)
+
+
+@nb.njit(inline="always")
+def lj_traction(h, p):
+    w, z0, hc = p[0], p[1], p[2]
+    if h < 0.0 or h > hc:
+        return 0.0
+    a = z0 / (z0 + h)
+    scale = w / (8.0 * w / 3.0 * _lj_raw_pot(hc, z0))
+    return scale * 8.0 * w / (3.0 * z0) * (a ** 3 - a ** 9)
+
+
+@nb.njit(inline="always")
+def lj_potential(h, p):
+    w, z0, hc = p[0], p[1], p[2]
+    if h <= 0.0:
+        return 0.0
+    hh = min(h, hc)
+    return w * _lj_raw_pot(hh, z0) / _lj_raw_pot(hc, z0)
+
+
+LENNARD_JONES = Law(
+    family="adhesion", name="lennard_jones",
+    doc="""Surface Lennard-Jones (9-3) traction of two flat faces at separation z = z0 + h:
+    p(z) = (8 w / (3 z0)) [ (z0/z)^3 - (z0/z)^9 ], zero at the equilibrium gap z0, peak
+    16 w / (9 sqrt(3) z0) at z = 3^(1/6) z0 (Derjaguin-Muller-Toporov / Maugis).  Truncated at
+    the cutoff and rescaled so that the work of separation is exactly w.""",
+    params=(
+        Parameter("work_of_adhesion", "J/m^2", "w", lo=0.0),
+        Parameter("equilibrium_gap", "m", "z0", default=0.3e-9, lo=0.0, lo_open=True),
+        Parameter("cutoff", "m", "opening h beyond which the traction is zero", default=3e-9,
+                  lo=0.0, lo_open=True),
+    ),
+    functions={"traction": lj_traction, "potential": lj_potential},
+    state=(GAP,),
+    range=lambda p: float(p[2]),
+)
+
+
+@nb.njit(inline="always")
+def coulomb_limit(sig, tau, p):
+    return p[0] * max(0.0, -sig)
+
+
+COULOMB = Law(
+    family="friction", name="coulomb",
+    doc="""Coulomb dry friction: |tau| <= mu max(0, -sigma) on touching unbonded pairs; mu = 0
+    gives no tangential force (seed section 1, item 5).""",
+    params=(Parameter("coefficient", "1", "friction coefficient mu", default=0.0, lo=0.0),),
+    functions={"limit": coulomb_limit},
+)
+
+
+@hookimpl
+def mcaframe_adhesion_laws():
+    return [DUGDALE, LENNARD_JONES]
+
+
+@hookimpl
+def mcaframe_friction_laws():
+    return [COULOMB]

@@ -1,0 +1,6 @@
+from mcaframe.hookspecs import hookimpl
+
+
+@hookimpl
+def mcaframe_scenes():
+    return []
