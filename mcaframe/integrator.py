@@ -136,8 +136,37 @@ class Integrator:
         return float(ke[m].sum() if prescribed else ke[~m].sum())
 
     def elastic_energy(self) -> float:
-        """Sum over elements of Omega h [ s:s / (4G) + sigma_m^2 / (2K) ] (3D compliance of the
-        element average stress, sigma_zz included; exact for plane strain and plane stress)."""
+        """Stored elastic energy of the many-body law (the potential of the pair forces).
+
+        With d sigma_ij = 2G d eps_ij + A d sigma_m, d sigma_zz = zz d sigma_m and
+        sigma_m = w_p sum_j sigma_ij + w_z sigma_zz, the work of the pair stresses on an element's
+        own half strains, S R sum_j (sigma_ij d eps_ij + tau_ij d gamma_ij), is the differential of
+
+            U_i = S R / (4 G) [ sum_j (sigma_ij^2 + tau_ij^2) - (A / w_p) sigma_m^2
+                                + (w_z / w_p) sigma_zz^2 ]
+
+        (exact for any number of neighbours; for homogeneous strain it equals the continuum
+        Omega h sigma:eps / 2).  Unlike the element-tensor energy it also holds for surface
+        elements, so the energy balance closes."""
+        s = self.sys
+        E, EI, MAT, PF, PI = s.E, s.EI, s.MAT, s.PF, s.PI
+        live = (PI[L.QSTATE] == 1) | (PI[L.QSTATE] == 2)
+        i, j = PI[L.QI, live], PI[L.QJ, live]
+        q = np.zeros(s.n)
+        np.add.at(q, i, PF[L.PSA, live] ** 2 + PF[L.PTA, live] ** 2)
+        np.add.at(q, j, PF[L.PSB, live] ** 2 + PF[L.PTB, live] ** 2)
+        mat = EI[L.IMAT]
+        G, A, wp, wz = MAT[mat, L.MG], MAT[mat, L.MA], MAT[mat, L.MWP], MAT[mat, L.MWZ]
+        sm, szz = E[L.ESM], E[L.ESZZ]
+        many = self.model.laws.get("elasticity") is None or \
+            self.model.laws["elasticity"].options.get("many_body", True)
+        corr = (-(A / wp) * sm ** 2 + (wz / wp) * szz ** 2) if many else 0.0
+        return float((E[L.ERAD] * s.face_area / (4.0 * G) * (q + corr)).sum())
+
+    def elastic_energy_tensor(self) -> float:
+        """Sum over elements of Omega h [ s:s / (4G) + sigma_m^2 / (2K) ] from the element average
+        stress (seed eq. 3).  Equals :meth:`elastic_energy` in the bulk; lower at free surfaces,
+        where the element tensor misses the absent neighbours."""
         E, EI, MAT = self.sys.E, self.sys.EI, self.sys.MAT
         mat = EI[L.IMAT]
         G, K = MAT[mat, L.MG], MAT[mat, L.MK]

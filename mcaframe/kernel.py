@@ -354,6 +354,11 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                 ssum = 0.0
                 esum = 0.0
                 nb_ = 0
+                t_s = 0.0      # sums over the halves that the plastic return scales
+                t_s2 = 0.0
+                t_t2 = 0.0
+                t_n = 0
+                srw = 0.0      # S R of this element's halves (equal for all its pairs)
                 for k in range(off[i], off[i + 1]):
                     p = adj[k]
                     side = 0
@@ -386,6 +391,11 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                     if st == BONDED or PI[QSUB, p] == TOUCHING:
                         esum += e_own
                         nb_ += 1
+                        t_s += s
+                        t_s2 += s * s
+                        t_t2 += tau * tau
+                        t_n += 1
+                        srw = Ri * PF[PAREA, p]
                 sxy = 0.5 * (sxy + syx)
                 if MANY:
                     E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]
@@ -410,9 +420,15 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                             dep = 0.0
                         snew = seq - 3.0 * Gi * dep
                         M = snew / seq
-                        e_plas += vol * (seq * seq - snew * snew) / (6.0 * Gi)
+                        # dissipation = drop of the many-body elastic energy (see
+                        # Integrator.elastic_energy) when the halves and sigma_zz are scaled
+                        s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
+                                 + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
+                        szz_new = sm + M * (szz - sm)
+                        e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
+                                                      + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new))
                         E[EEPS, i] = ep + dep
-                        E[ESZZ, i] = m3 + M * (szz - m3)
+                        E[ESZZ, i] = szz_new
                         sxx = m3 + M * (sxx - m3)
                         syy = m3 + M * (syy - m3)
                         sxy = M * sxy

@@ -106,10 +106,22 @@ def line_list_bytes(xy: np.ndarray, pairs: np.ndarray, thickness: float) -> byte
     return head.SerializeToString() + pts.tobytes() + (b"\x42" + _varint(len(idx)) + idx if idx else b"")
 
 
+def scene_update_bytes(xy: np.ndarray, pairs: np.ndarray, thickness: float, t_ns: int) -> bytes:
+    """Serialised ``foxglove.SceneUpdate`` holding one entity ``"bonds"`` with the line list
+    (SceneUpdate.entities = field 2, SceneEntity.lines = field 11, both length-delimited)."""
+    ent = SceneEntity(frame_id="world", id="bonds")
+    ent.timestamp.FromNanoseconds(t_ns)
+    line = line_list_bytes(xy, pairs, thickness)
+    ent_bytes = ent.SerializeToString() + b"\x5a" + _varint(len(line)) + line
+    return b"\x12" + _varint(len(ent_bytes)) + ent_bytes
+
+
 class McapRecorder(Recorder):
     """Foxglove-compatible MCAP file (``.mcap``); see the module documentation for the layout.
 
-    Options (from ``[outputs]``): ``bonds_every`` (int >= 1, default 10), ``flush_seconds``
+    Options (from ``[outputs]``): ``bonds_every`` (int >= 1, default 10), ``bonds_on_change``
+    (bool, default true; false: the bond network only every ``bonds_every`` frames, on the first
+    and on the final frame -- much cheaper when bonds break in most frames), ``flush_seconds``
     (float > 0, default 1.0), ``fsync`` (bool, default false), ``chunk_bytes`` (default 1 MiB),
     ``threaded`` (bool, default true: chunk compression and file writes run on a writer thread,
     fed through a queue of at most ``queue_frames`` (4) frames; ``write`` only builds the
@@ -130,6 +142,7 @@ class McapRecorder(Recorder):
         self.chunk_bytes = option(options, "chunk_bytes", 1 << 20, int, recorder="mcap",
                                   check=lambda v: 4096 <= v <= 1 << 26,
                                   allowed="an integer in [4096, 67108864]")
+        self.bonds_on_change = option(options, "bonds_on_change", True, bool, recorder="mcap")
         self.threaded = option(options, "threaded", True, bool, recorder="mcap")
         queue_frames = option(options, "queue_frames", 4, int, recorder="mcap",
                               check=lambda v: v >= 1, allowed="an integer >= 1")
@@ -235,15 +248,13 @@ class McapRecorder(Recorder):
         t_ns = int(round(float(snapshot.time) * 1e9))
 
         bonds = snapshot.bonds()
-        changed = self._bonds is None or not np.array_equal(bonds, self._bonds)
+        changed = self._bonds is None or (self.bonds_on_change
+                                          and not np.array_equal(bonds, self._bonds))
         if (changed or snapshot.event == "final"
                 or self._frame - self._bonds_frame >= self.bonds_every):
             xy = np.asarray(snapshot.elements["x"], dtype=np.float64)
             thick = float(0.2 * np.median(fields["radius"])) if n else 0.0
-            ent = SceneEntity(frame_id="world", id="bonds")
-            ent.timestamp.FromNanoseconds(t_ns)
-            ent.lines.append(LinePrimitive.FromString(line_list_bytes(xy, bonds, thick)))
-            messages.append((self._ch_bo, step, seq, SceneUpdate(entities=[ent]).SerializeToString()))
+            messages.append((self._ch_bo, step, seq, scene_update_bytes(xy, bonds, thick, t_ns)))
             self._bonds, self._bonds_frame = bonds.copy(), self._frame
 
         rec = scalar_record(snapshot)
@@ -253,9 +264,12 @@ class McapRecorder(Recorder):
         cols += [fields[k] for k in POINT_FIELDS[3:]]
         data = np.stack(cols, axis=1).tobytes()  # (N, F) float32, C order = array of structs
         pc = PointCloud(frame_id="world", pose=_POSE, point_stride=4 * len(POINT_FIELDS),
-                        fields=_FIELDS, data=data)
+                        fields=_FIELDS)
         pc.timestamp.FromNanoseconds(t_ns)
-        messages.append((self._ch_el, step, seq, pc.SerializeToString()))   # last: closes the frame
+        # PointCloud.data is field 6 (bytes); appending it to the serialised head is the same
+        # message as setting it, without one more copy of the payload
+        msg = pc.SerializeToString() + b"\x32" + _varint(len(data)) + data if data else pc.SerializeToString()
+        messages.append((self._ch_el, step, seq, msg))   # last: closes the frame
 
         self._frame += 1
         if self._queue is not None:

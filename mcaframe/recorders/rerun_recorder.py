@@ -15,8 +15,9 @@ timeline is switched off):
 
 Recording property ``mcaframe``: recipe, versions, thickness, density, dt and options as strings.
 
-Crash behaviour: ``rec.flush()`` runs at least every ``flush_seconds`` (1 s) of wall time, so after
-``kill -9`` everything up to the last flush is on disk; the file then has no footer and may end in a
+Crash behaviour: ``rec.flush()`` runs at least every ``flush_seconds`` (1 s) of wall time (a small
+thread also flushes when no further frame comes), so after ``kill -9`` everything logged more than
+about ``flush_seconds`` earlier is on disk; the file then has no footer and may end in a
 torn message, which :mod:`mcaframe.replay` cuts off before reading.
 """
 from __future__ import annotations
@@ -24,6 +25,7 @@ from __future__ import annotations
 import json
 import pathlib
 import re
+import threading
 import time as _time
 import uuid
 
@@ -65,7 +67,8 @@ def colorize(values: np.ndarray, lut: np.ndarray, lo: float | None = None,
     if hi is None:
         hi = float(v[finite].max()) if finite.any() else 1.0
     span = hi - lo if hi > lo else 1.0
-    k = np.clip((np.nan_to_num(v, nan=lo) - lo) / span, 0.0, 1.0) * (len(lut) - 1)
+    v = np.nan_to_num(v, nan=lo, posinf=hi, neginf=lo)
+    k = np.clip((v - lo) / span, 0.0, 1.0) * (len(lut) - 1)
     return lut[k.astype(np.intp)]
 
 
@@ -85,7 +88,9 @@ class RerunRecorder(Recorder):
 
     Options (from ``[outputs]``): ``color_by`` (an element field, default ``"eps_p"``),
     ``color_range`` (``[lo, hi]``, default: each frame's min..max), ``colormap`` (a matplotlib
-    name, default ``"viridis"``), ``bonds_every`` (int >= 1, default 10), ``flush_seconds``
+    name, default ``"viridis"``), ``bonds_every`` (int >= 1, default 10), ``bonds_on_change``
+    (bool, default true; false: bonds only every ``bonds_every`` frames, first and final),
+    ``flush_seconds``
     (float > 0, default 1.0).
     """
 
@@ -120,6 +125,7 @@ class RerunRecorder(Recorder):
                             allowed="a matplotlib colormap name, e.g. viridis") from None
         self.bonds_every = option(options, "bonds_every", 10, int, recorder="rerun",
                                   check=lambda v: v >= 1, allowed="an integer >= 1")
+        self.bonds_on_change = option(options, "bonds_on_change", True, bool, recorder="rerun")
         self.flush_seconds = option(options, "flush_seconds", 1.0, float, recorder="rerun",
                                     check=lambda v: v > 0, allowed="seconds > 0")
 
@@ -134,10 +140,34 @@ class RerunRecorder(Recorder):
         self._bonds: np.ndarray | None = None
         self._bonds_frame = -1
         self._last_flush = _time.monotonic()
+        self._dirty = False
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._idle_flush, daemon=True,
+                                         name=f"rrd-flush:{self.path.name}")
+        self._flusher.start()
+
+    def _idle_flush(self) -> None:
+        """Flush frames that have waited ``flush_seconds`` when no further write comes (so a
+        crash during a long stretch between frames loses nothing)."""
+        while not self._stop.wait(self.flush_seconds):
+            with self._lock:
+                if self._dirty and not self._closed and \
+                        _time.monotonic() - self._last_flush >= self.flush_seconds:
+                    self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        self._rec.flush()
+        self._last_flush = _time.monotonic()
+        self._dirty = False
 
     def write(self, snapshot: Snapshot) -> None:
         if self._closed:
             raise RuntimeError("RerunRecorder.write() after close()")
+        with self._lock:
+            self._write(snapshot)
+
+    def _write(self, snapshot: Snapshot) -> None:
         rec = self._rec
         fields = element_fields(snapshot)
         n = len(fields["x"])
@@ -150,7 +180,8 @@ class RerunRecorder(Recorder):
         rec.set_time("sim_time", duration=float(snapshot.time))
 
         bonds = snapshot.bonds()
-        changed = self._bonds is None or not np.array_equal(bonds, self._bonds)
+        changed = self._bonds is None or (self.bonds_on_change
+                                          and not np.array_equal(bonds, self._bonds))
         if (changed or snapshot.event == "final"
                 or self._frame - self._bonds_frame >= self.bonds_every):
             width = float(0.1 * np.median(fields["radius"])) if n else 0.0
@@ -176,20 +207,23 @@ class RerunRecorder(Recorder):
             rec.log(f"{ENTITY_SCALARS}/{_entity_part(k)}", rr.Scalars(v))
 
         self._frame += 1
-        now = _time.monotonic()
-        if now - self._last_flush >= self.flush_seconds:
-            self.flush()
+        self._dirty = True
+        if _time.monotonic() - self._last_flush >= self.flush_seconds:
+            self._flush_locked()
 
     def flush(self) -> None:
         """Push everything logged so far to the file."""
-        if not self._closed:
-            self._rec.flush()
-            self._last_flush = _time.monotonic()
+        with self._lock:
+            if not self._closed:
+                self._flush_locked()
 
     def close(self) -> None:
         if self._closed:
             return
-        self._closed = True
+        self._stop.set()
+        with self._lock:
+            self._closed = True
+        self._flusher.join()
         try:
             self._rec.flush()
         finally:

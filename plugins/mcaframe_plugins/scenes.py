@@ -1,6 +1,8 @@
+"""The bundled scenes (jobs): registered through the ``mcaframe_scenes`` hook."""
 from mcaframe.hookspecs import hookimpl
 
 
 @hookimpl
 def mcaframe_scenes():
-    return []
+    from .tension import Tension
+    return [Tension]

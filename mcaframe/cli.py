@@ -1,0 +1,77 @@
+"""Command line: ``mcaframe run RECIPE --out DIR [--set key=value ...]``, ``mcaframe laws``,
+``mcaframe scenes``, ``mcaframe replay FILE``, ``mcaframe convert A.mcap B.rrd``.
+
+A user's mistake prints one message naming the file, key, value and what is allowed, and exits
+with code 2 -- no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .errors import UserError
+
+
+def _cmd_run(args) -> int:
+    from .recipe import load_recipe
+    from .runner import run_recipe
+    recipe = load_recipe(args.recipe, args.set or [])
+    summary = run_recipe(recipe, args.out, progress=not args.no_progress, quiet=args.quiet)
+    keep = {k: v for k, v in summary.items() if k not in ("recipe", "versions", "laws", "plots")}
+    if not args.quiet:
+        print(json.dumps(keep, indent=2, default=str))
+        print(f"results in {args.out}/summary.json", file=sys.stderr)
+    return 0 if summary.get("status") == "completed" else 130
+
+
+def _cmd_laws(args) -> int:
+    from .laws import FAMILIES
+    from .registry import laws
+    for fam in FAMILIES:
+        for law in laws(fam).values():
+            print(law.describe())
+    return 0
+
+
+def _cmd_scenes(args) -> int:
+    from .registry import scenes
+    for name, cls in scenes().items():
+        print(f"{name}: {(cls.doc or '').strip().splitlines()[0] if cls.doc else ''}")
+        for p in cls.all_params():
+            d = "" if p.default is None else f", default {p.default:g}"
+            print(f"    {p.name} [{p.unit}] in {p.allowed()}{d}: {p.doc}")
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="mcaframe", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a recipe")
+    r.add_argument("recipe")
+    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a recipe value by its dotted path (repeatable)")
+    r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--quiet", action="store_true")
+    r.set_defaults(func=_cmd_run)
+    sub.add_parser("laws", help="list the available laws and their parameters").set_defaults(func=_cmd_laws)
+    sub.add_parser("scenes", help="list the available scenes and their keys").set_defaults(func=_cmd_scenes)
+    try:
+        from . import replay
+        replay.add_commands(sub)
+    except ImportError:
+        pass
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except FloatingPointError as e:
+        print(f"error: the simulation became unstable: {e}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""Recipes: TOML files that say what to simulate.
+
+Sections::
+
+    [scene]     type = "<scene name>" and the scene's geometry/loading keys (see `mcaframe scenes`)
+    [material]  density, youngs_modulus, poisson_ratio, yield_stress, hardening_modulus,
+                tensile_strength
+    [laws.<family>]  law = "<plugin name>" | "none", plus that law's parameters
+    [run]       dt, dt_factor, damping, drag, mean_stress_iterations, parallel, threads, plane,
+                output_every
+    [outputs]   mcap, rerun, checkpoint (paths relative to --out), every, every_time, ...
+
+Values may be SI numbers or strings with units ("25 um", "206 GPa").  ``--set a.b=value``
+overrides any value by its dotted path; the value is read as TOML (``0.4``, ``"25 um"``, ``true``)
+and, failing that, as a plain string.
+"""
+from __future__ import annotations
+
+import copy
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import UserError
+from .laws import Parameter
+from .units import to_si
+
+SECTIONS = ("scene", "material", "laws", "run", "outputs", "loading", "geometry")
+
+MATERIAL_KEYS = {
+    "density": Parameter("density", "kg/m^3", "mass density rho", lo=0.0, lo_open=True),
+    "youngs_modulus": Parameter("youngs_modulus", "Pa", "Young's modulus E", lo=0.0, lo_open=True),
+    "poisson_ratio": Parameter("poisson_ratio", "1", "Poisson's ratio nu", lo=-1.0, hi=0.5,
+                               lo_open=True, hi_open=True),
+    "yield_stress": Parameter("yield_stress", "Pa", "initial yield stress sigma_y", lo=0.0, lo_open=True),
+    "hardening_modulus": Parameter("hardening_modulus", "Pa", "K_e = d sigma_y / d eps_p", lo=0.0),
+    "tensile_strength": Parameter("tensile_strength", "Pa", "bond strength sigma_b", lo=0.0, lo_open=True),
+}
+MATERIAL_REQUIRED = ("density", "youngs_modulus", "poisson_ratio")
+
+RUN_KEYS = {
+    "dt": Parameter("dt", "s", "explicit time step (default: dt_factor d / c_p)", lo=0.0, lo_open=True),
+    "dt_factor": Parameter("dt_factor", "1", "time step as a fraction of d / c_p", default=0.25,
+                           lo=0.0, hi=0.5, lo_open=True),
+    "damping": Parameter("damping", "1", "pair dashpot, fraction of critical at the highest mode",
+                         default=0.0, lo=0.0, hi=1.0),
+    "drag": Parameter("drag", "1/s", "background drag rate on free elements", default=0.0, lo=0.0),
+    "mean_stress_iterations": Parameter("mean_stress_iterations", "1",
+                                        "predictor + corrector sweeps of the mean stress",
+                                        default=2, lo=1, hi=50),
+    "output_every": Parameter("output_every", "1", "steps between load-curve rows", default=0, lo=0),
+    "threads": Parameter("threads", "1", "Numba threads (0 = all cores)", default=0, lo=0),
+}
+RUN_FLAGS = {"parallel": (True, False), "plane": ("strain", "stress"), "precision": ("float64",)}
+
+
+@dataclass
+class Recipe:
+    data: dict
+    source: str = "<recipe>"
+    overrides: list[str] = field(default_factory=list)
+
+    def section(self, name: str) -> dict:
+        v = self.data.get(name, {})
+        if not isinstance(v, dict):
+            raise UserError("must be a table", file=self.source, key=name, value=v,
+                            allowed=f"[{name}] with keys")
+        return v
+
+    def quantity(self, section: str, p: Parameter, *, required: bool = False):
+        """Read ``[section].p.name`` in SI, check the range, apply the default."""
+        tab = self.section(section)
+        key = f"{section}.{p.name}"
+        if p.name not in tab:
+            if p.default is None:
+                if required:
+                    raise UserError("missing key", file=self.source, key=key,
+                                    allowed=f"{p.doc}, a value in {p.allowed()}")
+                return None
+            return float(p.default)
+        raw = tab[p.name]
+        v = to_si(raw, p.unit, source=self.source, key=key)
+        if not p.in_range(v):
+            raise UserError("value out of range", file=self.source, key=key, value=raw,
+                            allowed=p.allowed())
+        return v
+
+    def material(self) -> dict[str, float]:
+        tab = self.section("material")
+        unknown = sorted(set(tab) - set(MATERIAL_KEYS))
+        if unknown:
+            raise UserError("unknown material key", file=self.source, key=f"material.{unknown[0]}",
+                            value=tab[unknown[0]], allowed=", ".join(MATERIAL_KEYS))
+        out = {}
+        for name, p in MATERIAL_KEYS.items():
+            v = self.quantity("material", p, required=name in MATERIAL_REQUIRED)
+            if v is not None:
+                out[name] = v
+        return out
+
+    def run_options(self) -> dict:
+        tab = self.section("run")
+        unknown = sorted(set(tab) - set(RUN_KEYS) - set(RUN_FLAGS))
+        if unknown:
+            raise UserError("unknown run key", file=self.source, key=f"run.{unknown[0]}",
+                            value=tab[unknown[0]], allowed=", ".join(list(RUN_KEYS) + list(RUN_FLAGS)))
+        out = {name: self.quantity("run", p) for name, p in RUN_KEYS.items()}
+        defaults = {"parallel": True, "plane": "strain", "precision": "float64"}
+        for name, allowed in RUN_FLAGS.items():
+            v = tab.get(name, defaults[name])
+            if v not in allowed:
+                raise UserError("value not allowed", file=self.source, key=f"run.{name}", value=v,
+                                allowed=", ".join(map(str, allowed)))
+            out[name] = v
+        return out
+
+    def resolved(self) -> dict:
+        return copy.deepcopy(self.data)
+
+
+def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
+    path = Path(path)
+    src = str(path)
+    if not path.is_file():
+        raise UserError("recipe file not found", file=src, allowed="a path to a .toml recipe")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as e:
+        raise UserError(f"not valid TOML: {e}", file=src) from None
+    except UnicodeDecodeError:
+        raise UserError("not a text (UTF-8) file", file=src) from None
+    unknown = sorted(set(data) - set(SECTIONS))
+    if unknown:
+        raise UserError("unknown section", file=src, key=unknown[0], allowed=", ".join(SECTIONS))
+    for ov in overrides or []:
+        apply_override(data, ov, src)
+    return Recipe(data, src, list(overrides or []))
+
+
+def apply_override(data: dict, text: str, source: str = "--set") -> None:
+    if "=" not in text:
+        raise UserError("an override must look like section.key=value", file="--set", value=text,
+                        allowed="e.g. material.poisson_ratio=0.4")
+    path, raw = text.split("=", 1)
+    keys = [k.strip() for k in path.strip().split(".") if k.strip()]
+    if len(keys) < 2:
+        raise UserError("an override needs a dotted path", file="--set", key=path, value=text,
+                        allowed="section.key=value, e.g. laws.adhesion.stress=500e6")
+    if keys[0] not in SECTIONS:
+        raise UserError("unknown section in override", file="--set", key=path, value=text,
+                        allowed=", ".join(SECTIONS))
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    node = data
+    for k in keys[:-1]:
+        nxt = node.setdefault(k, {})
+        if not isinstance(nxt, dict):
+            raise UserError("cannot set a key inside a value", file="--set", key=path, value=text)
+        node = nxt
+    node[keys[-1]] = value

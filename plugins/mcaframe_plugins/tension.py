@@ -1,0 +1,237 @@
+"""Uniaxial tension of a free-sided plane-strain (or plane-stress) specimen.
+
+Geometry: ``rows`` close-packed rows of ``columns`` elements, loaded along the rows (x), so the
+free faces are the close-packed top and bottom rows (a smooth face; a zigzag side would add a
+rough surface layer).  The ``grip_columns`` outermost elements of every row at each end are the
+grips.  Left grip: v_x = 0, y free (a roller, so the grips contract with the specimen and the
+stress is uniaxial).  Right grip: v_x = strain_rate * L0 (smooth ramp), y free.  The tables and
+results name the loading axis "axial" (yy in the keys, for the diagram) and the transverse one
+"lateral".
+
+Measured from the simulated specimen:
+
+* axial strain = change of the distance between the inner grip columns / its initial value;
+* lateral strain = change of the distance between the mean y of the top and bottom rows over the
+  middle half of the length / its initial value;
+* axial stress = reaction of the driven grip / A, with A = (rows - 1/3) (sqrt(3)/2) d h the
+  load-bearing cross-section of the lattice.  Derivation: a cut across the rows crosses one
+  in-row bond per row and one inter-row bond per gap between rows; in a homogeneous uniaxial
+  state an in-row bond carries S sigma and an inter-row bond S sigma / 2 along the axis, so the
+  force is S sigma (rows + (rows - 1)/2) = sigma (rows - 1/3) (sqrt 3 / 2) d h.  (The tiling
+  area rows (sqrt 3 / 2) d h would read E low by 1/(3 rows).)
+
+Plane strain gives the apparent constants E' = E / (1 - nu^2), nu' = nu / (1 - nu); the summary
+reports E and nu recovered from them (nu = nu' / (1 + nu'), E = E' (1 - nu^2)).
+
+With plasticity the loading diagram is the specimen's von Mises stress
+sqrt(sigma_yy^2 - sigma_yy sigma_zz + sigma_zz^2) (sigma_xx = 0; sigma_zz the mean over the
+gauge) against its strain, which is what a uniaxial diagram (seed Fig. 1b) is for an isotropic
+material.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mcaframe.laws import Parameter
+from mcaframe.lattice import Rectangle, SQRT3
+from mcaframe import layout as L
+from mcaframe.scenes import Scene, linear_fit
+
+
+class Tension(Scene):
+    name = "tension"
+    doc = __doc__
+    params = (
+        Parameter("columns", "1", "elements per row (grips included; the loading axis)", default=48,
+                  lo=8, hi=4000),
+        Parameter("rows", "1", "number of rows (the width)", default=24, lo=3, hi=2000),
+        Parameter("grip_columns", "1", "elements of each row held by each grip", default=2, lo=1, hi=20),
+        Parameter("strain", "1", "final axial strain", default=0.002, lo=0.0, hi=1.0, lo_open=True),
+        Parameter("strain_rate", "1/s", "axial strain rate after the ramp", default=500.0,
+                  lo=0.0, lo_open=True),
+        Parameter("ramp_transits", "1", "velocity ramp duration in P-wave transit times of the specimen",
+                  default=5.0, lo=0.0),
+        Parameter("fit_max_strain", "1", "largest strain used for the elastic fit (default: all, or "
+                  "0.8 of the yield strain with plasticity)", lo=0.0, lo_open=True),
+    )
+
+    def build(self):
+        d = self.p["element_size"]
+        nc, nr = int(self.p["columns"]), int(self.p["rows"])
+        dy = 0.5 * SQRT3 * d
+        pts = self._points(nc, nr, d)
+        row = np.rint(pts[:, 1] / dy).astype(int)
+        col = np.rint((pts[:, 0] - 0.5 * d * (row % 2)) / d).astype(int)
+        g = int(self.p["grip_columns"])
+        group = np.zeros(len(pts), np.int8)
+        group[col < g] = 1
+        group[col >= nc - g] = 2
+        sd = self.scene_data([(pts, group)], info={"row": row, "col": col})
+        L0 = (nc - 1 - 2 * (g - 1)) * d
+        v = self.p["strain_rate"] * L0
+        sd.bcmask[group == 1] = L.BC_X
+        sd.bcmask[group == 2] = L.BC_X
+        sd.bcv[group == 2, 0] = v
+        self.L0 = L0
+        self.width = (nr - 1.0 / 3.0) * dy
+        self.nc, self.nr, self.g = nc, nr, g
+        return sd
+
+    @staticmethod
+    def _points(nc, nr, d):
+        dy = 0.5 * SQRT3 * d
+        out = []
+        for r in range(nr):
+            x0 = 0.5 * d * (r % 2)
+            for c in range(nc):
+                out.append((x0 + c * d, r * dy))
+        return np.array(out)
+
+    def integrator_options(self):
+        m = self.mat()
+        transit = (self.nc * self.p["element_size"]) / m.p_wave_speed()
+        self.ramp = self.p["ramp_transits"] * transit
+        return {"ramp_time": self.ramp}
+
+    def total_steps(self, integ):
+        # displacement with the ramp: v (t - tr/2) for t > tr
+        t = self.p["strain"] / self.p["strain_rate"] + 0.5 * self.ramp
+        return int(math.ceil(t / integ.dt))
+
+    def attach(self, integ):
+        E = integ.sys.E
+        row, col = integ.sys.scene.info["row"], integ.sys.scene.info["col"]
+        g = self.g
+        self.bot = np.where(col == g - 1)[0]           # inner column of the fixed grip
+        self.top = np.where(col == self.nc - g)[0]     # inner column of the driven grip
+        mid = (col >= self.nc // 4) & (col < self.nc - self.nc // 4)
+        self.left = np.where(mid & (row == 0))[0]
+        self.right = np.where(mid & (row == self.nr - 1))[0]
+        self.gauge = np.where(mid)[0]
+        self.len0 = E[L.EX, self.top].mean() - E[L.EX, self.bot].mean()
+        self.wid0 = E[L.EY, self.right].mean() - E[L.EY, self.left].mean()
+
+    def observe(self, integ):
+        if not hasattr(self, "bot"):
+            self.attach(integ)
+        E = integ.sys.E
+        ln = E[L.EX, self.top].mean() - E[L.EX, self.bot].mean()
+        wd = E[L.EY, self.right].mean() - E[L.EY, self.left].mean()
+        r = integ.reactions()
+        h = integ.sys.h
+        syy = r["driven_fx"] / (self.width * h)
+        szz = float(E[L.ESZZ, self.gauge].mean())
+        seq = math.sqrt(max(syy * syy - syy * szz + szz * szz, 0.0))
+        en = integ.energies()
+        row = {
+            "step": integ.step, "time_s": integ.t,
+            "strain_yy": ln / self.len0 - 1.0, "strain_xx": wd / self.wid0 - 1.0,
+            "stress_yy_Pa": syy, "stress_yy_fixed_Pa": -r["fixed_fx"] / (self.width * h),
+            "sigma_zz_Pa": szz, "von_mises_Pa": seq,
+            "eps_p_mean": float(E[L.EEPS, self.gauge].mean()),
+            "eps_p_max": float(E[L.EEPS].max()),
+            "broken_bonds": int(integ.acc[L.ABROKEN]),
+        }
+        row.update({f"energy_{k}_J": v for k, v in en.items()})
+        return row
+
+    def summarize(self, integ, rows):
+        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        t = a["time_s"]
+        sel = t > 1.5 * self.ramp
+        cap = self.p.get("fit_max_strain")
+        sy_in = self.material.get("yield_stress")
+        plast = integ.model.law("plasticity") is not None
+        if cap is None and plast and sy_in:
+            cap = 0.8 * sy_in / self.material["youngs_modulus"]
+        if cap is not None:
+            sel &= a["strain_yy"] <= cap
+        if sel.sum() < 3:
+            sel = t > self.ramp
+        out = {}
+        Ea, _ = linear_fit(a["strain_yy"][sel], a["stress_yy_Pa"][sel])
+        nua, _ = linear_fit(a["strain_yy"][sel], -a["strain_xx"][sel])
+        if integ.sys.plane == "strain":
+            nu = nua / (1.0 + nua)
+            E = Ea * (1.0 - nu * nu)
+        else:
+            nu, E = nua, Ea
+        out.update({"youngs_modulus_Pa": E, "poisson_ratio": nu,
+                    "apparent_modulus_Pa": Ea, "apparent_poisson_ratio": nua,
+                    "youngs_modulus_input_Pa": self.material["youngs_modulus"],
+                    "poisson_ratio_input": self.material["poisson_ratio"],
+                    "fit_points": int(sel.sum())})
+        if plast:
+            out.update(fit_plastic(a, E, self.material))
+        return out
+
+    def plot(self, rows, summary, out_dir):
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        ax.plot(a["strain_yy"] * 100, a["stress_yy_Pa"] / 1e6, label="axial stress (grip reaction)")
+        ax.plot(a["strain_yy"] * 100, a["von_mises_Pa"] / 1e6, label="von Mises stress (specimen)")
+        m = self.material
+        eps = np.linspace(0, max(a["strain_yy"].max(), 1e-9), 200)
+        E = m["youngs_modulus"]
+        ax.plot(eps * 100, E / (1 - m["poisson_ratio"] ** 2) * eps / 1e6 if "yield_stress" not in m
+                else np.minimum(E * eps, np.inf) / 1e6, "k:", lw=0.8, label="input E (elastic line)")
+        for key, lab, st in (("yield_stress", "input sigma_y", "--"), ("tensile_strength", "input sigma_b", "-.")):
+            if key in m:
+                ax.axhline(m[key] / 1e6, color="gray", ls=st, lw=0.8, label=lab)
+        if "yield_stress" in m and "hardening_modulus" in m:
+            ep = np.linspace(0, eps[-1], 100)
+            ax.plot((m["yield_stress"] / E + ep + m["hardening_modulus"] * ep / E) * 100,
+                    (m["yield_stress"] + m["hardening_modulus"] * ep) / 1e6, color="gray", lw=0.8,
+                    label="input hardening K_e")
+        ax.set_ylim(0, max(a["von_mises_Pa"].max(), a["stress_yy_Pa"].max()) / 1e6 * 1.15 + 1e-9)
+        ax.set_xlabel("strain [%]")
+        ax.set_ylabel("stress [MPa]")
+        ttl = f"E = {summary['youngs_modulus_Pa']/1e9:.1f} GPa, nu = {summary['poisson_ratio']:.3f}"
+        if "yield_stress_Pa" in summary:
+            ttl += f"\nsigma_y = {summary['yield_stress_Pa']/1e6:.0f} MPa, K_e = {summary['hardening_modulus_Pa']/1e6:.0f} MPa"
+            if summary.get("ultimate_stress_Pa"):
+                ttl += f", sigma_b = {summary['ultimate_stress_Pa']/1e6:.0f} MPa"
+        ax.set_title(ttl, fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+        fig.tight_layout()
+        p = Path(out_dir) / "load_curve.png"
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        return [str(p)]
+
+
+def fit_plastic(a: dict, E: float, material: dict) -> dict:
+    """Yield stress, hardening modulus and ultimate stress from the von Mises loading diagram.
+
+    * yield: the von Mises stress where the gauge's mean plastic strain first exceeds 1e-4
+      (a 0.01 % offset, interpolated);
+    * hardening: slope of von Mises stress against mean plastic strain over the plastic part
+      (plastic strain between 20 % and 80 % of its maximum before fracture), i.e. K_e in eps_p;
+    * ultimate: the largest von Mises stress of the gauge reached before the first bond breaks
+      (the stress at which the material fails).
+    """
+    out = {}
+    ep, seq = a["eps_p_mean"], a["von_mises_Pa"]
+    broken = a["broken_bonds"]
+    pre = broken == 0
+    k = np.where((ep > 1e-4) & pre)[0]
+    if len(k):
+        i = k[0]
+        if i > 0:
+            f = (1e-4 - ep[i - 1]) / max(ep[i] - ep[i - 1], 1e-300)
+            out["yield_stress_Pa"] = float(seq[i - 1] + f * (seq[i] - seq[i - 1]))
+        else:
+            out["yield_stress_Pa"] = float(seq[i])
+        epm = ep[pre].max()
+        sel = pre & (ep > 0.2 * epm) & (ep < 0.8 * epm)
+        if sel.sum() >= 3:
+            out["hardening_modulus_Pa"], _ = linear_fit(ep[sel], seq[sel])
+    out["ultimate_stress_Pa"] = float(seq.max())
+    out["fractured"] = bool(broken[-1] > 0)
+    return out
