@@ -3,13 +3,17 @@
     python benchmarks/bench_recording.py [--frames 40] [--sizes 10000,40000] [--keep DIR]
 
 The synthetic state is a hexagonal packing with noisy positions (random low mantissa bits, as in
-a real run), ~3 bonds per element of which a few break every frame, and the usual scalars.
+a real run), ~3 bonds per element of which 5 break every 10th frame (``--bonds-every-frame``: every
+frame; the bond network is written whenever it changes and every 10 frames), and the usual scalars.
 Snapshots are built before timing starts, so only the recorder is timed.  Reported per frame:
 
 * ``write ms``  -- median time spent inside ``write()`` (what the solver thread pays),
 * ``wall ms``   -- (all writes + close) / frames: includes draining the MCAP writer thread and the
                    Rerun flush, i.e. the full CPU-side cost if nothing else overlaps,
 * ``kB/frame``  -- file size / frames.
+
+``--gap-ms G`` sleeps G ms between frames (solver work that releases the GIL): ``write ms`` then
+shows what the solver thread pays when the MCAP writer thread can compress in the background.
 """
 from __future__ import annotations
 
@@ -53,13 +57,14 @@ def hex_state(n: int, seed: int = 0):
     return rng, x, r, pi, pj
 
 
-def make_snapshots(n: int, frames: int):
+def make_snapshots(n: int, frames: int, break_every: int = 10):
     rng, x0, r, pi, pj = hex_state(n)
     state = np.full(len(pi), BONDED, np.int8)
     snaps = []
     for k in range(frames):
-        state = state.copy()
-        state[rng.integers(0, len(state), 5)] = UNBONDED
+        if k % break_every == 0:
+            state = state.copy()
+            state[rng.integers(0, len(state), 5)] = UNBONDED
         el = {
             "x": x0 + rng.normal(0, 1e-3 * r, x0.shape), "v": rng.normal(0, 1.0, (n, 2)),
             "theta": rng.normal(0, 1e-3, n), "omega": rng.normal(0, 1e3, n),
@@ -77,7 +82,7 @@ def make_snapshots(n: int, frames: int):
     return snaps, len(pi)
 
 
-def bench(cls, path, snaps, options):
+def bench(cls, path, snaps, options, gap_s=0.0):
     rec = cls(path, options, RUN_INFO)
     per = []
     t0 = time.perf_counter()
@@ -85,8 +90,10 @@ def bench(cls, path, snaps, options):
         a = time.perf_counter()
         rec.write(s)
         per.append(time.perf_counter() - a)
+        if gap_s:
+            time.sleep(gap_s)            # stands for solver work between frames (GIL released)
     rec.close()
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0 - gap_s * len(snaps)
     return 1e3 * float(np.median(per)), 1e3 * wall / len(snaps), path.stat().st_size / len(snaps) / 1e3
 
 
@@ -95,6 +102,10 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--sizes", default="10000,40000")
     ap.add_argument("--keep", help="keep the files in this directory")
+    ap.add_argument("--gap-ms", type=float, default=0.0,
+                    help="sleep between frames, standing for solver work (default 0: back to back)")
+    ap.add_argument("--bonds-every-frame", action="store_true",
+                    help="break bonds in every frame (the bond network is then written every frame)")
     args = ap.parse_args(argv)
     variants = [
         ("mcap (writer thread)", McapRecorder, ".mcap", {"threaded": True}),
@@ -103,12 +114,13 @@ def main(argv=None):
     ]
     out = pathlib.Path(args.keep) if args.keep else pathlib.Path(tempfile.mkdtemp(prefix="bench_rec_"))
     out.mkdir(parents=True, exist_ok=True)
+    print(f"frames={args.frames} gap={args.gap_ms} ms bonds_every_frame={args.bonds_every_frame}")
     print(f"{'elements':>9} {'bonds':>7} {'recorder':<22} {'write ms':>9} {'wall ms':>8} {'kB/frame':>9}")
     for n in (int(v) for v in args.sizes.split(",")):
-        snaps, nb = make_snapshots(n, args.frames)
+        snaps, nb = make_snapshots(n, args.frames, 1 if args.bonds_every_frame else 10)
         for label, cls, suffix, opts in variants:
             path = out / f"bench_{n}_{label.split()[0]}{'_sync' if 'no thread' in label else ''}{suffix}"
-            w, wall, kb = bench(cls, path, snaps, opts)
+            w, wall, kb = bench(cls, path, snaps, opts, args.gap_ms / 1e3)
             print(f"{n:>9} {nb:>7} {label:<22} {w:>9.2f} {wall:>8.2f} {kb:>9.1f}", flush=True)
     if not args.keep:
         for p in out.iterdir():

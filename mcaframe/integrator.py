@@ -142,8 +142,10 @@ class Integrator:
         sigma_m = w_p sum_j sigma_ij + w_z sigma_zz, the work of the pair stresses on an element's
         own half strains, S R sum_j (sigma_ij d eps_ij + tau_ij d gamma_ij), is the differential of
 
-            U_i = S R / (4 G) [ sum_j (sigma_ij^2 + tau_ij^2) - (A / w_p) sigma_m^2
+            U_i = S R / (4 G) [ sum_j (sigma_ij^2 + (q_ij / R) tau_ij^2) - (A / w_p) sigma_m^2
                                 + (w_z / w_p) sigma_zz^2 ]
+
+        (the shear work is done over the lever arm q_ij = R (1 + eps_ij))
 
         (exact for any number of neighbours; for homogeneous strain it equals the continuum
         Omega h sigma:eps / 2).  Unlike the element-tensor energy it also holds for surface
@@ -153,8 +155,8 @@ class Integrator:
         live = (PI[L.QSTATE] == 1) | (PI[L.QSTATE] == 2)
         i, j = PI[L.QI, live], PI[L.QJ, live]
         q = np.zeros(s.n)
-        np.add.at(q, i, PF[L.PSA, live] ** 2 + PF[L.PTA, live] ** 2)
-        np.add.at(q, j, PF[L.PSB, live] ** 2 + PF[L.PTB, live] ** 2)
+        np.add.at(q, i, PF[L.PSA, live] ** 2 + (1.0 + PF[L.PEA, live]) * PF[L.PTA, live] ** 2)
+        np.add.at(q, j, PF[L.PSB, live] ** 2 + (1.0 + PF[L.PEB, live]) * PF[L.PTB, live] ** 2)
         mat = EI[L.IMAT]
         G, A, wp, wz = MAT[mat, L.MG], MAT[mat, L.MA], MAT[mat, L.MWP], MAT[mat, L.MWZ]
         sm, szz = E[L.ESM], E[L.ESZZ]

@@ -393,7 +393,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                         nb_ += 1
                         t_s += s
                         t_s2 += s * s
-                        t_t2 += tau * tau
+                        t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
                         t_n += 1
                         srw = Ri * PF[PAREA, p]
                 sxy = 0.5 * (sxy + syx)
@@ -425,8 +425,12 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                         s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
                                  + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
                         szz_new = sm + M * (szz - sm)
+                        # the mean stress changes where the element lacks neighbours
+                        ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
+                        sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
                         e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
-                                                      + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new))
+                                                      + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
+                                                      - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
                         E[EEPS, i] = ep + dep
                         E[ESZZ, i] = szz_new
                         sxx = m3 + M * (sxx - m3)

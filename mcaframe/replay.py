@@ -24,7 +24,7 @@ CLI (registered by :func:`add_commands`)::
 
     mcaframe replay FILE [--png FRAMES] [--movie OUT.gif|OUT.mp4] [--export N --format csv|npz]
                          [--field NAME] [--outdir DIR] [-o PATH] [--fps F] [--stride K] [--no-bonds]
-    mcaframe convert RUN.mcap RUN.rrd [--color-by NAME]
+    mcaframe convert RUN.mcap RUN.rrd [--color-by NAME]     # or OUT.mcap: recover a truncated file
 """
 from __future__ import annotations
 
@@ -98,6 +98,7 @@ class Recording:
         self.complete: bool | None = None
         self.truncated: bool = False
         self.summary_damaged: bool = False       # MCAP: data complete, index/footer damaged
+        self.damaged_at: int | None = None       # MCAP: byte offset of an unreadable record mid-file
         self.notice: str | None = None
         self.n_frames: int | None = None
         self.last_frame: dict | None = None
@@ -114,11 +115,14 @@ class Recording:
             yield frame
         self.n_frames, self.last_frame = n, last
         if self.truncated:
+            what = "truncated"
+            if self.damaged_at is not None:
+                what = f"damaged (unreadable record near byte {self.damaged_at}), i.e. truncated"
             if last is None:
-                self.notice = (f"notice: {self.path.name} is truncated before the first complete frame; "
+                self.notice = (f"notice: {self.path.name} is {what} before the first complete frame; "
                                "no frame is readable")
             else:
-                self.notice = (f"notice: {self.path.name} is truncated after frame {last['index']} "
+                self.notice = (f"notice: {self.path.name} is {what} after frame {last['index']} "
                                f"(step {last['step']}, t = {last['time']:.6g} s); frames 0..{last['index']} "
                                "were read, the rest is lost")
         elif self.summary_damaged:
@@ -224,9 +228,9 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
     size = rec.path.stat().st_size
     schemas: dict[int, Any] = {}
     channels: dict[int, Any] = {}
-    counts: dict[str, int] = {}
     rec.channels, rec.metadata = {}, {}
     rec.truncated, rec.complete, rec.summary_damaged = False, False, False
+    rec.damaged_at = None
     ours = False
     elements_ch: int | None = None
     pending_scalars: dict[int, dict] = {}
@@ -247,6 +251,9 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                 raise
             except Exception as e:       # noqa: BLE001 -- a torn or damaged record ends the data
                 error = e
+                pos = fh.tell()
+                if pos < size:            # not at the end: a damaged record, not a torn tail
+                    rec.damaged_at = pos
                 break
             if isinstance(r, Schema):
                 schemas[r.id] = r
@@ -279,6 +286,7 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                 sch = schemas.get(ch.schema_id)
                 sname = sch.name if sch else ""
                 rec.channels[ch.topic]["count"] += 1
+                frame = None
                 try:
                     if sname == "foxglove.PointCloud" and ch.message_encoding == "protobuf":
                         if elements_ch is None and (ch.topic == "/elements" or not ours):
@@ -296,8 +304,7 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                             scalars = s["scalars"]
                         else:
                             step, time, event, scalars = r.log_time, t_ns * 1e-9, "cadence", {}
-                        yield _frame(index, step, time, event, fields, scalars, bonds)
-                        index += 1
+                        frame = _frame(index, step, time, event, fields, scalars, bonds)
                     elif ch.topic == "/scalars" and ch.message_encoding == "json":
                         obj = json.loads(r.data)
                         if not isinstance(obj, dict):
@@ -316,6 +323,9 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                 except (DecodeError, ValueError, TypeError, KeyError, OverflowError) as e:
                     raise UserError(f"malformed message on {ch.topic} at log time {r.log_time} "
                                     f"({type(e).__name__}: {e})", file=str(rec.path)) from None
+                if frame is not None:
+                    yield frame
+                    index += 1
 
     if not rec.complete:
         rec.truncated = True
@@ -494,8 +504,11 @@ def snapshot_from_frame(frame: dict, bonds: np.ndarray | None = None):
 
 
 def convert(src, dst, *, color_by: str = "eps_p") -> Recording:
-    """Convert an MCAP recording to a Rerun ``.rrd`` (all frames, bonds and scalars)."""
+    """Convert an MCAP recording to Rerun (``dst`` ending in ``.rrd``: all frames, bonds and
+    scalars) or rewrite it as a complete, indexed MCAP (``dst`` ending in ``.mcap``; recovers a
+    truncated file).  Returns the source :class:`Recording` (its ``notice`` tells of truncation)."""
     from mcaframe.recorders.base import ELEMENT_FIELDS
+    from mcaframe.recorders.mcap_recorder import McapRecorder
     from mcaframe.recorders.rerun_recorder import RerunRecorder
 
     src, dst = pathlib.Path(src), pathlib.Path(dst)
@@ -503,11 +516,14 @@ def convert(src, dst, *, color_by: str = "eps_p") -> Recording:
     if rec.format != "mcap":
         raise UserError("convert reads an MCAP recording", file=str(src), value=rec.format,
                         allowed="an .mcap file")
-    if dst.suffix != ".rrd":
-        raise UserError("convert writes a Rerun recording", file=str(dst), allowed="a path ending in .rrd")
-    if dst.resolve() == src.resolve():
+    if dst.suffix not in (".rrd", ".mcap"):
+        raise UserError("convert writes a Rerun (.rrd) or a complete MCAP (.mcap) recording",
+                        file=str(dst), allowed="a path ending in .rrd or .mcap")
+    if dst.exists() and dst.resolve() == src.resolve():
         raise UserError("output would overwrite the input", file=str(dst))
-    missing = None
+    if color_by not in ELEMENT_FIELDS:
+        raise UserError("unknown colour field", key="--color-by", value=color_by,
+                        allowed=", ".join(ELEMENT_FIELDS))
     writer = None
     try:
         for frame in rec.frames():
@@ -520,7 +536,10 @@ def convert(src, dst, *, color_by: str = "eps_p") -> Recording:
                 run_info = {k: info[k] for k in ("recipe", "versions", "thickness", "density", "dt")
                             if k in info}
                 run_info["converted_from"] = src.name
-                writer = RerunRecorder(dst, {"color_by": color_by, "flush_seconds": 5.0}, run_info)
+                if dst.suffix == ".rrd":
+                    writer = RerunRecorder(dst, {"color_by": color_by, "flush_seconds": 5.0}, run_info)
+                else:
+                    writer = McapRecorder(dst, {"flush_seconds": 5.0}, run_info)
             writer.write(snapshot_from_frame(frame))
     finally:
         if writer is not None:
@@ -550,15 +569,21 @@ class _Renderer:
         x, y = f["x"].astype(np.float64), f["y"].astype(np.float64)
         r = f["radius"].astype(np.float64) if "radius" in f else np.full(len(x), self._default_r(x, y))
         c = f[self.field].astype(np.float64)
-        fig = Figure(figsize=(self.size_px / self.dpi * 1.25, self.size_px / self.dpi), dpi=self.dpi)
-        FigureCanvasAgg(fig)
-        ax = fig.add_axes((0.06, 0.08, 0.74, 0.84))
-        cax = fig.add_axes((0.84, 0.08, 0.03, 0.84))
         (x0, x1), (y0, y1) = self.bbox
+        # figure shaped after the data: axes w x h inches plus margins and the colour bar
+        aspect = min(max((x1 - x0) / max(y1 - y0, 1e-300), 0.25), 6.0)
+        w_in = self.size_px / self.dpi
+        h_in = w_in / aspect
+        left, right, bottom, top = 0.9, 1.3, 0.55, 0.45
+        fig_w, fig_h = w_in + left + right, h_in + bottom + top
+        fig_w, fig_h = (round(fig_w * self.dpi / 2) * 2 / self.dpi, round(fig_h * self.dpi / 2) * 2 / self.dpi)
+        fig = Figure(figsize=(fig_w, fig_h), dpi=self.dpi)
+        FigureCanvasAgg(fig)
+        ax = fig.add_axes((left / fig_w, bottom / fig_h, w_in / fig_w, h_in / fig_h))
+        cax = fig.add_axes(((left + w_in + 0.15) / fig_w, bottom / fig_h, 0.18 / fig_w, h_in / fig_h))
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         ax.set_aspect("equal")
-        ax.set_anchor("E")
         b = frame.get("bonds")
         if self.draw_bonds and b is not None and len(b):
             ok = (b[:, 0] < len(x)) & (b[:, 1] < len(x)) & (b.min(axis=1) >= 0)
@@ -875,10 +900,13 @@ def add_commands(subparsers) -> None:
     p.add_argument("--no-bonds", action="store_true", help="do not draw the bond network")
     p.set_defaults(func=_replay_entry)
 
-    c = subparsers.add_parser("convert", help="convert an MCAP recording to Rerun (.rrd)",
-                              description="Convert run.mcap to run.rrd (all frames, bonds, scalars).")
+    c = subparsers.add_parser("convert", help="convert an MCAP recording to Rerun (.rrd), or "
+                                                   "rewrite a truncated one as a complete .mcap",
+                              description="Convert run.mcap to run.rrd (all frames, bonds, scalars); "
+                                          "with an .mcap output, rewrite (recover) the recording as "
+                                          "a complete, indexed MCAP file.")
     c.add_argument("src", help="input .mcap")
-    c.add_argument("dst", help="output .rrd")
+    c.add_argument("dst", help="output .rrd (Rerun) or .mcap (recovered copy)")
     c.add_argument("--color-by", default="eps_p", choices=ELEMENT_FIELDS, help="point colour field")
     c.set_defaults(func=cmd_convert)
 

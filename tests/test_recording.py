@@ -136,6 +136,32 @@ def test_mcap_reads_with_official_reader(tmp_path):
         assert len(line.points) == 3000 and line.points[5].x == snaps[0].elements["x"][5, 0]
 
 
+def test_hand_built_protobuf_equals_reference():
+    """The numpy-assembled /bonds and /elements messages parse to exactly the messages the
+    protobuf API builds point by point."""
+    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcaframe.recorders.mcap_recorder import scene_update_bytes
+
+    rng = np.random.default_rng(9)
+    xy = rng.normal(size=(50, 2))
+    pairs = rng.integers(0, 50, (70, 2)).astype(np.int32)
+    got = SceneUpdate.FromString(scene_update_bytes(xy, pairs, 0.25, 123456789))
+    ref = SceneUpdate()
+    ent = ref.entities.add(frame_id="world", id="bonds")
+    ent.timestamp.FromNanoseconds(123456789)
+    line = ent.lines.add(type=LinePrimitive.LINE_LIST, thickness=0.25)
+    line.pose.orientation.w = 1.0
+    line.color.r = line.color.g = line.color.b = 0.7
+    line.color.a = 1.0
+    for x, y in xy.tolist():
+        line.points.add(x=x, y=y)
+    line.indices.extend(pairs.ravel().tolist())
+    assert got == ref
+    empty = SceneUpdate.FromString(scene_update_bytes(xy[:0], pairs[:0], 0.0, 0))
+    assert len(empty.entities[0].lines[0].points) == 0 and len(empty.entities[0].lines[0].indices) == 0
+
+
 def _rerun_cli():
     try:
         import rerun_cli
@@ -207,6 +233,15 @@ def test_truncated_mcap_replays_up_to_cut(tmp_path, capsys):
         assert replay.main(["replay", str(p)]) == 0
         out = capsys.readouterr().out
         assert f"truncated after frame {n_expected - 1}" in out and f"frames: {n_expected}" in out
+    # the last cut file, recovered into a complete MCAP that the seeking reader accepts
+    from mcap.exceptions import McapError
+    with open(p, "rb") as fh, pytest.raises((McapError, ValueError, EOFError)):
+        list(make_reader(fh).iter_messages())
+    fixed = tmp_path / "fixed.mcap"
+    assert replay.main(["convert", str(p), str(fixed)]) == 0
+    with open(fixed, "rb") as fh:
+        assert sum(1 for _ in make_reader(fh).iter_messages(topics=["/elements"])) == n_expected
+    _check_frames(list(replay.read_frames(fixed)), snaps[:n_expected])
     # cut inside the footer: every frame is there, only the index is damaged
     p.write_bytes(data[:-3])
     rec = replay.open_recording(p)
@@ -262,6 +297,33 @@ def test_kill_9_leaves_readable_file(tmp_path, kind):
     snaps = make_run(n=500, frames=15, seed=6)
     _check_frames(frames, snaps)                      # every frame flushed before the kill
     assert rec.truncated and "truncated after frame 14" in rec.notice
+
+
+def test_exit_without_close_finishes_files(tmp_path):
+    script = tmp_path / "noclose.py"
+    script.write_text(textwrap.dedent("""
+        import sys, pathlib
+        from recording_helpers import make_run, RUN_INFO
+        from mcaframe.recorders.mcap_recorder import McapRecorder
+        from mcaframe.recorders.rerun_recorder import RerunRecorder
+        recs = [McapRecorder(pathlib.Path(sys.argv[1]), {}, RUN_INFO),
+                RerunRecorder(pathlib.Path(sys.argv[2]), {}, RUN_INFO)]
+        for s in make_run(n=100, frames=5, seed=10):
+            for r in recs:
+                r.write(s)
+        # no close(): the atexit hook must finish both files
+    """))
+    env = _env()
+    env["PYTHONPATH"] = os.pathsep.join([str(_ROOT / "tests"), env["PYTHONPATH"]])
+    m, r = tmp_path / "a.mcap", tmp_path / "a.rrd"
+    res = subprocess.run([sys.executable, str(script), str(m), str(r)], env=env, timeout=60,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    snaps = make_run(n=100, frames=5, seed=10)
+    for p in (m, r):
+        rec = replay.open_recording(p)
+        _check_frames(list(rec.frames()), snaps)
+        assert not rec.truncated and rec.notice is None
 
 
 # ---------------------------------------------------------------------------------------------

@@ -77,14 +77,20 @@ def _need(el: dict, key: str):
 
 def scalar_record(snap: Snapshot) -> dict[str, Any]:
     """The per-frame scalar record: ``step``, ``time`` (float64 s), ``event`` and every entry of
-    ``snap.scalars`` as a float (non-finite values become ``None``; a scalar whose name collides
-    with a reserved key is stored as ``"scalar_<name>"``)."""
+    ``snap.scalars`` as a float (non-finite values become ``None``; values that are not numbers
+    are left out; a scalar named ``step``/``time`` equal to the snapshot's is dropped, any other
+    scalar whose name collides with a reserved key is stored as ``"scalar_<name>"``)."""
     rec: dict[str, Any] = {"step": int(snap.step), "time": float(snap.time), "event": str(snap.event)}
     for k, v in snap.scalars.items():
         k = str(k)
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            continue                    # not a number (e.g. a label): not a scalar series
         if k in RESERVED_SCALAR_KEYS:
+            if f == rec[k] if k != "event" else False:
+                continue                # the same step/time again
             k = "scalar_" + k
-        f = float(v)
         rec[k] = f if math.isfinite(f) else None
     return rec
 

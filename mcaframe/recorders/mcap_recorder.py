@@ -21,13 +21,24 @@ The exact simulated time is the ``time`` field of ``/scalars``.
 Metadata record ``mcaframe`` (written first, so it survives truncation): the resolved recipe,
 versions, thickness, density, dt and options, each a string (JSON where structured).
 
+Writing: ``write()`` builds the messages on the caller's thread (numpy + protobuf, the payloads
+assembled as bytes rather than one Python object per point); chunk compression (zstd, the bulk of
+the cost) and file writes run on a writer thread fed by a queue of at most ``queue_frames`` frames
+(``threaded = false``: all on the caller's thread).  Errors of the writer thread are raised by the
+next ``write``/``flush``/``close``.
+
 Crash behaviour: zstd chunks hold at most ``chunk_bytes`` (1 MiB) of messages (a single larger
 message gets a chunk of its own); the open chunk is closed and the file buffer flushed at least
-every ``flush_seconds`` (1 s) of wall time, so after ``kill -9`` the file reads (by streaming) up to
-the last closed chunk.  ``fsync = true`` also fsyncs at each flush.
+every ``flush_seconds`` (1 s) of wall time, also when no further frame comes, so after ``kill -9``
+the file reads (by streaming, see :mod:`mcaframe.replay`) up to the last closed chunk: everything
+older than about ``flush_seconds``, minus frames still queued.  ``fsync = true`` also fsyncs at
+each flush (power loss).  Such a file has no summary/index: ``mcap.reader.make_reader`` raises
+on it (and tools that need the index may refuse it); ``mcaframe replay`` reads it directly, and
+``mcaframe convert cut.mcap fixed.mcap`` rewrites it as a complete, indexed file.
 """
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import pathlib
@@ -173,6 +184,7 @@ class McapRecorder(Recorder):
         self._error: BaseException | None = None
         self._queue: queue.Queue | None = None
         self._thread: threading.Thread | None = None
+        atexit.register(self.close)     # an interpreter exit without close() still finishes the file
         if self.threaded:
             self._queue = queue.Queue(maxsize=queue_frames)
             self._thread = threading.Thread(target=self._run, name=f"mcap-writer:{self.path.name}",
@@ -292,6 +304,7 @@ class McapRecorder(Recorder):
     def close(self) -> None:
         if self._closed:
             return
+        atexit.unregister(self.close)
         self._closed = True
         try:
             if self._thread is not None:

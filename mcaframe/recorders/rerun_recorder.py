@@ -22,6 +22,7 @@ torn message, which :mod:`mcaframe.replay` cuts off before reading.
 """
 from __future__ import annotations
 
+import atexit
 import json
 import pathlib
 import re
@@ -146,6 +147,7 @@ class RerunRecorder(Recorder):
         self._flusher = threading.Thread(target=self._idle_flush, daemon=True,
                                          name=f"rrd-flush:{self.path.name}")
         self._flusher.start()
+        atexit.register(self.close)     # an interpreter exit without close() still finishes the file
 
     def _idle_flush(self) -> None:
         """Flush frames that have waited ``flush_seconds`` when no further write comes (so a
@@ -198,7 +200,7 @@ class RerunRecorder(Recorder):
         anyv = {k: pa.array(fields[k]) for k in ANY_FIELDS}
         anyv["time_s"] = pa.array([float(snapshot.time)], pa.float64())
         anyv["event"] = pa.array([str(snapshot.event)], pa.string())
-        anyv["scalars_json"] = pa.array([json.dumps(srec, allow_nan=False)], pa.string())
+        anyv["scalars_json"] = pa.array([json.dumps(srec)], pa.string())
         rec.log(ENTITY_ELEMENTS, rr.Points2D(pos, colors=colors), rr.AnyValues(**anyv))
 
         for k, v in srec.items():
@@ -220,6 +222,7 @@ class RerunRecorder(Recorder):
     def close(self) -> None:
         if self._closed:
             return
+        atexit.unregister(self.close)
         self._stop.set()
         with self._lock:
             self._closed = True

@@ -24,9 +24,16 @@ Plane strain gives the apparent constants E' = E / (1 - nu^2), nu' = nu / (1 - n
 reports E and nu recovered from them (nu = nu' / (1 + nu'), E = E' (1 - nu^2)).
 
 With plasticity the loading diagram is the specimen's von Mises stress
-sqrt(sigma_yy^2 - sigma_yy sigma_zz + sigma_zz^2) (sigma_xx = 0; sigma_zz the mean over the
-gauge) against its strain, which is what a uniaxial diagram (seed Fig. 1b) is for an isotropic
-material.
+sqrt(sigma^2 - sigma sigma_zz + sigma_zz^2) (lateral stress 0; sigma_zz the mean over the gauge)
+against its strain, which is what a uniaxial diagram (seed Fig. 1b) is for an isotropic material.
+Plane-strain tension with little hardening necks almost at once (Considere: d sigma / d eps <
+sigma), and the neck is not in uniaxial stress, so hardening and strength are measured in the
+*neck section* (the middle ``section_fraction`` of the length): the von Mises stress of its mean
+element stress tensor against its plastic strain measured from its own kinematics -- the Hencky
+strain of a least-squares deformation gradient of the element positions, minus the elastic
+strain of the mean stress (see :func:`section_plastic_strain`).  The elements' own eps_p is not
+used: the test checks that the plastic flow the return map produces is the one the lattice
+actually undergoes.
 """
 from __future__ import annotations
 
@@ -54,6 +61,8 @@ class Tension(Scene):
                   lo=0.0, lo_open=True),
         Parameter("ramp_transits", "1", "velocity ramp duration in P-wave transit times of the specimen",
                   default=5.0, lo=0.0),
+        Parameter("section_fraction", "1", "length fraction of the neck section", default=0.25,
+                  lo=0.05, hi=1.0),
         Parameter("fit_max_strain", "1", "largest strain used for the elastic fit (default: all, or "
                   "0.8 of the yield strain with plasticity)", lo=0.0, lo_open=True),
     )
@@ -111,6 +120,13 @@ class Tension(Scene):
         self.left = np.where(mid & (row == 0))[0]
         self.right = np.where(mid & (row == self.nr - 1))[0]
         self.gauge = np.where(mid)[0]
+        f = self.p["section_fraction"]
+        lo_c, hi_c = self.nc * (0.5 - 0.5 * f), self.nc * (0.5 + 0.5 * f)
+        self.section = np.where((col >= lo_c) & (col < hi_c))[0]
+        self.sec_top = np.where((col >= lo_c) & (col < hi_c) & (row == self.nr - 1))[0]
+        self.sec_bot = np.where((col >= lo_c) & (col < hi_c) & (row == 0))[0]
+        X0 = np.stack([E[L.EX, self.section], E[L.EY, self.section]], axis=1)
+        self.sec_X0 = X0 - X0.mean(axis=0)
         self.len0 = E[L.EX, self.top].mean() - E[L.EX, self.bot].mean()
         self.wid0 = E[L.EY, self.right].mean() - E[L.EY, self.left].mean()
 
@@ -125,12 +141,26 @@ class Tension(Scene):
         syy = r["driven_fx"] / (self.width * h)
         szz = float(E[L.ESZZ, self.gauge].mean())
         seq = math.sqrt(max(syy * syy - syy * szz + szz * szz, 0.0))
+        X = np.stack([E[L.EX, self.section], E[L.EY, self.section]], axis=1)
+        Fg, *_ = np.linalg.lstsq(self.sec_X0, X - X.mean(axis=0), rcond=None)
+        e_ax, e_lat = Fg[0, 0] - 1.0, Fg[1, 1] - 1.0
+        s_true = r["driven_fx"] / (self.width * (1.0 + e_lat) * h)
+        sec = self.section
+        sig = np.array([[E[L.ESXX, sec].mean(), E[L.ESXY, sec].mean(), 0.0],
+                        [E[L.ESXY, sec].mean(), E[L.ESYY, sec].mean(), 0.0],
+                        [0.0, 0.0, E[L.ESZZ, sec].mean()]])
+        dev = sig - np.trace(sig) / 3.0 * np.eye(3)
+        seq_true = math.sqrt(1.5 * (dev * dev).sum())
+        ep_sec = section_plastic_strain(Fg.T, sig, self.mat())
         en = integ.energies()
         row = {
             "step": integ.step, "time_s": integ.t,
             "strain_yy": ln / self.len0 - 1.0, "strain_xx": wd / self.wid0 - 1.0,
             "stress_yy_Pa": syy, "stress_yy_fixed_Pa": -r["fixed_fx"] / (self.width * h),
             "sigma_zz_Pa": szz, "von_mises_Pa": seq,
+            "section_strain_ax": e_ax, "section_strain_lat": e_lat,
+            "section_true_stress_Pa": s_true, "section_von_mises_Pa": seq_true,
+            "section_plastic_strain": ep_sec,
             "eps_p_mean": float(E[L.EEPS, self.gauge].mean()),
             "eps_p_max": float(E[L.EEPS].max()),
             "broken_bonds": int(integ.acc[L.ABROKEN]),
@@ -165,7 +195,7 @@ class Tension(Scene):
                     "poisson_ratio_input": self.material["poisson_ratio"],
                     "fit_points": int(sel.sum())})
         if plast:
-            out.update(fit_plastic(a, E, self.material))
+            out.update(fit_plastic(a, E, self.material, Ea))
         return out
 
     def plot(self, rows, summary, out_dir):
@@ -206,32 +236,49 @@ class Tension(Scene):
         return [str(p)]
 
 
-def fit_plastic(a: dict, E: float, material: dict) -> dict:
-    """Yield stress, hardening modulus and ultimate stress from the von Mises loading diagram.
+def section_plastic_strain(F: np.ndarray, sig: np.ndarray, mat) -> float:
+    """Equivalent plastic strain of a section from its kinematics: Hencky strain of the 2x2
+    deformation gradient F minus the elastic strain of its mean stress (3D Hooke), with an
+    incompressible out-of-plane plastic strain (plane strain: total eps_zz = 0)."""
+    C = F.T @ F
+    w, V = np.linalg.eigh(C)
+    H2 = (V * (0.5 * np.log(np.maximum(w, 1e-300)))) @ V.T
+    Em, nu = mat.youngs_modulus, mat.poisson_ratio
+    el = ((1.0 + nu) * sig - nu * np.trace(sig) * np.eye(3)) / Em
+    ep = np.zeros((3, 3))
+    ep[:2, :2] = H2 - el[:2, :2]
+    ep[2, 2] = -el[2, 2]
+    ep -= np.trace(ep) / 3.0 * np.eye(3)      # plastic flow is isochoric
+    return float(math.sqrt(2.0 / 3.0 * (ep * ep).sum()))
 
-    * yield: the von Mises stress where the gauge's mean plastic strain first exceeds 1e-4
-      (a 0.01 % offset, interpolated);
-    * hardening: slope of von Mises stress against mean plastic strain over the plastic part
-      (plastic strain between 20 % and 80 % of its maximum before fracture), i.e. K_e in eps_p;
-    * ultimate: the largest von Mises stress of the gauge reached before the first bond breaks
-      (the stress at which the material fails).
+
+def fit_plastic(a: dict, E: float, material: dict, Ea: float) -> dict:
+    """Yield stress, hardening modulus and ultimate stress from the simulated loading diagram.
+
+    * yield: the von Mises stress where the specimen's diagram leaves its elastic line by a
+      strain offset of 5e-4 (offset yield; the curve is still uniform there);
+    * hardening: slope of the neck section's von Mises true stress against its kinematic plastic
+      strain over 0.01 < eps_p < 0.8 of the value at the first broken bond -- this is K_e
+      in eps_p (d sigma_y / d eps_p), not the tangent modulus E K_e / (E + K_e);
+    * ultimate: the largest von Mises true stress of the neck section (the stress at which the
+      material breaks).
     """
     out = {}
-    ep, seq = a["eps_p_mean"], a["von_mises_Pa"]
-    broken = a["broken_bonds"]
-    pre = broken == 0
-    k = np.where((ep > 1e-4) & pre)[0]
+    eps, sig, seq = a["strain_yy"], a["stress_yy_Pa"], a["von_mises_Pa"]
+    pre = a["broken_bonds"] == 0
+    off = eps - sig / Ea
+    k = np.where((off > 5e-4) & pre)[0]
     if len(k):
         i = k[0]
-        if i > 0:
-            f = (1e-4 - ep[i - 1]) / max(ep[i] - ep[i - 1], 1e-300)
-            out["yield_stress_Pa"] = float(seq[i - 1] + f * (seq[i] - seq[i - 1]))
-        else:
-            out["yield_stress_Pa"] = float(seq[i])
-        epm = ep[pre].max()
-        sel = pre & (ep > 0.2 * epm) & (ep < 0.8 * epm)
-        if sel.sum() >= 3:
-            out["hardening_modulus_Pa"], _ = linear_fit(ep[sel], seq[sel])
-    out["ultimate_stress_Pa"] = float(seq.max())
-    out["fractured"] = bool(broken[-1] > 0)
+        f = (5e-4 - off[i - 1]) / max(off[i] - off[i - 1], 1e-300) if i > 0 else 1.0
+        out["yield_stress_Pa"] = float(seq[i - 1] + f * (seq[i] - seq[i - 1])) if i > 0 else float(seq[i])
+    ep, sq = a["section_plastic_strain"], a["section_von_mises_Pa"]
+    epm = ep[pre].max() if pre.any() else 0.0
+    sel = pre & (ep > 0.01) & (ep < 0.8 * epm)
+    if sel.sum() >= 3:
+        out["hardening_modulus_Pa"], _ = linear_fit(ep[sel], sq[sel])
+        out["hardening_fit_range"] = [float(ep[sel].min()), float(ep[sel].max())]
+    out["ultimate_stress_Pa"] = float(sq.max())
+    out["ultimate_engineering_stress_Pa"] = float(sig.max())
+    out["fractured"] = bool(a["broken_bonds"][-1] > 0)
     return out
