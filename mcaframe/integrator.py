@@ -117,7 +117,8 @@ class Integrator:
         t0 = _time.perf_counter()
         chunk = every if every > 0 else nsteps
         done = 0
-        while done < nsteps:
+        self.request_stop = False
+        while done < nsteps and not self.request_stop:
             k = min(chunk, nsteps - done)
             self.advance(k)
             done += k

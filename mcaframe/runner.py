@@ -109,7 +109,7 @@ def run_recipe(recipe: Recipe, out_dir: str | Path, *, progress: bool = True,
     t_start = time.perf_counter()
     scene, integ, opts = build(recipe)
     nsteps = scene.total_steps(integ)
-    every = int(opts["output_every"]) or max(1, nsteps // 400)
+    every = int(opts["output_every"]) or scene.output_every(integ, nsteps)
     if not quiet:
         print(f"mcaframe {__version__}: scene '{scene.name}', {integ.sys.n} elements, "
               f"{integ.sys.n_bonded()} bonds, dt = {integ.dt:.3e} s, {nsteps} steps", file=sys.stderr)
@@ -126,6 +126,7 @@ def run_recipe(recipe: Recipe, out_dir: str | Path, *, progress: bool = True,
         nonlocal writer
         row = scene.observe(it)
         rows.append(row)
+        scene.update_loading(it)
         if writer is None:
             writer = csv.DictWriter(fcsv, fieldnames=list(row))
             writer.writeheader()

@@ -65,6 +65,13 @@ class Scene:
     def total_steps(self, integ) -> int:  # pragma: no cover
         raise NotImplementedError
 
+    def output_every(self, integ, nsteps: int) -> int:
+        """Steps between load-curve rows (``[run] output_every`` overrides it)."""
+        return max(1, nsteps // 400)
+
+    def update_loading(self, integ) -> None:
+        """Called after every output row; a scene may change its prescribed velocities here."""
+
     def observe(self, integ) -> dict[str, float]:
         return {"step": integ.step, "time_s": integ.t}
 

@@ -59,10 +59,14 @@ class Tension(Scene):
         Parameter("strain", "1", "final axial strain", default=0.002, lo=0.0, hi=1.0, lo_open=True),
         Parameter("strain_rate", "1/s", "axial strain rate after the ramp", default=500.0,
                   lo=0.0, lo_open=True),
+        Parameter("plastic_strain_rate", "1/s", "strain rate once the elastic fit range is passed "
+                  "(default: strain_rate); raised smoothly, 10 % per output row", lo=0.0, lo_open=True),
         Parameter("ramp_transits", "1", "velocity ramp duration in P-wave transit times of the specimen",
                   default=5.0, lo=0.0),
         Parameter("section_fraction", "1", "length fraction of the neck section", default=0.25,
                   lo=0.05, hi=1.0),
+        Parameter("hardening_fit_max", "1", "largest section plastic strain in the hardening fit",
+                  default=0.05, lo=0.0, lo_open=True),
         Parameter("fit_max_strain", "1", "largest strain used for the elastic fit (default: all, or "
                   "0.8 of the yield strain with plasticity)", lo=0.0, lo_open=True),
     )
@@ -105,10 +109,39 @@ class Tension(Scene):
         self.ramp = self.p["ramp_transits"] * transit
         return {"ramp_time": self.ramp}
 
+    def _fit_cap(self):
+        cap = self.p.get("fit_max_strain")
+        if cap is None and self.model is not None and self.model.law("plasticity") is not None \
+                and self.material.get("yield_stress"):
+            cap = 0.8 * self.material["yield_stress"] / self.material["youngs_modulus"]
+        return cap
+
     def total_steps(self, integ):
-        # displacement with the ramp: v (t - tr/2) for t > tr
+        # displacement with the ramp: v (t - tr/2) for t > tr; with a faster plastic rate the
+        # run ends when the strain is reached (see update_loading), this is the upper bound
         t = self.p["strain"] / self.p["strain_rate"] + 0.5 * self.ramp
         return int(math.ceil(t / integ.dt))
+
+    def output_every(self, integ, nsteps):
+        # a row every 2e-5 of strain at the elastic rate (>= 100 rows in the elastic range)
+        return max(1, int(2e-5 / self.p["strain_rate"] / integ.dt))
+
+    def update_loading(self, integ):
+        r2 = self.p.get("plastic_strain_rate")
+        if not hasattr(self, "last_strain"):
+            return
+        cap = self._fit_cap() or 0.0
+        if r2 and self.last_strain > 1.2 * cap:
+            E = integ.sys.E
+            drv = E[L.EBCVX] != 0.0
+            v2 = r2 * self.L0
+            v = E[L.EBCVX, drv]
+            E[L.EBCVX, drv] = np.where(v < v2, np.minimum(v * 1.1, v2), np.maximum(v / 1.1, v2))
+        if self.last_strain >= self.p["strain"]:
+            integ.request_stop = True
+        # separated: the grip force has dropped to nothing after bonds broke
+        if integ.acc[L.ABROKEN] > 0 and abs(self.last_stress) < 0.02 * self.max_stress:
+            integ.request_stop = True
 
     def attach(self, integ):
         E = integ.sys.E
@@ -153,9 +186,13 @@ class Tension(Scene):
         seq_true = math.sqrt(1.5 * (dev * dev).sum())
         ep_sec = section_plastic_strain(Fg.T, sig, self.mat())
         en = integ.energies()
+        self.last_strain = ln / self.len0 - 1.0
+        self.last_stress = syy
+        self.max_stress = max(getattr(self, "max_stress", 0.0), abs(syy))
         row = {
             "step": integ.step, "time_s": integ.t,
             "strain_yy": ln / self.len0 - 1.0, "strain_xx": wd / self.wid0 - 1.0,
+            "grip_velocity_m_s": float(np.abs(E[L.EVX, self.top]).mean()),
             "stress_yy_Pa": syy, "stress_yy_fixed_Pa": -r["fixed_fx"] / (self.width * h),
             "sigma_zz_Pa": szz, "von_mises_Pa": seq,
             "section_strain_ax": e_ax, "section_strain_lat": e_lat,
@@ -172,11 +209,8 @@ class Tension(Scene):
         a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
         t = a["time_s"]
         sel = t > 1.5 * self.ramp
-        cap = self.p.get("fit_max_strain")
-        sy_in = self.material.get("yield_stress")
+        cap = self._fit_cap()
         plast = integ.model.law("plasticity") is not None
-        if cap is None and plast and sy_in:
-            cap = 0.8 * sy_in / self.material["youngs_modulus"]
         if cap is not None:
             sel &= a["strain_yy"] <= cap
         if sel.sum() < 3:
@@ -195,7 +229,7 @@ class Tension(Scene):
                     "poisson_ratio_input": self.material["poisson_ratio"],
                     "fit_points": int(sel.sum())})
         if plast:
-            out.update(fit_plastic(a, E, self.material, Ea))
+            out.update(fit_plastic(a, E, self.material, Ea, self.p["hardening_fit_max"]))
         return out
 
     def plot(self, rows, summary, out_dir):
@@ -214,11 +248,16 @@ class Tension(Scene):
         for key, lab, st in (("yield_stress", "input sigma_y", "--"), ("tensile_strength", "input sigma_b", "-.")):
             if key in m:
                 ax.axhline(m[key] / 1e6, color="gray", ls=st, lw=0.8, label=lab)
-        if "yield_stress" in m and "hardening_modulus" in m:
-            ep = np.linspace(0, eps[-1], 100)
-            ax.plot((m["yield_stress"] / E + ep + m["hardening_modulus"] * ep / E) * 100,
-                    (m["yield_stress"] + m["hardening_modulus"] * ep) / 1e6, color="gray", lw=0.8,
-                    label="input hardening K_e")
+        if "yield_stress" in m and "hardening_modulus" in m and "section_plastic_strain" in a:
+            ep = np.linspace(0, a["section_plastic_strain"].max(), 100)
+            ax2 = ax.twiny()
+            ax2.plot(ep * 100, (m["yield_stress"] + m["hardening_modulus"] * ep) / 1e6, color="gray",
+                     lw=0.8, ls="--")
+            ax2.plot(a["section_plastic_strain"] * 100, a["section_von_mises_Pa"] / 1e6, color="C2",
+                     lw=1.0, label="neck section: von Mises vs plastic strain")
+            ax2.set_xlabel("neck-section plastic strain [%] (green; grey dashed: input sigma_y + K_e eps_p)",
+                           fontsize=7)
+            ax2.legend(fontsize=7, loc="upper left")
         ax.set_ylim(0, max(a["von_mises_Pa"].max(), a["stress_yy_Pa"].max()) / 1e6 * 1.15 + 1e-9)
         ax.set_xlabel("strain [%]")
         ax.set_ylabel("stress [MPa]")
@@ -237,9 +276,9 @@ class Tension(Scene):
 
 
 def section_plastic_strain(F: np.ndarray, sig: np.ndarray, mat) -> float:
-    """Equivalent plastic strain of a section from its kinematics: Hencky strain of the 2x2
-    deformation gradient F minus the elastic strain of its mean stress (3D Hooke), with an
-    incompressible out-of-plane plastic strain (plane strain: total eps_zz = 0)."""
+    """Equivalent plastic strain of a section from its kinematics: the Hencky strain
+    ln sqrt(F^T F) of the 2x2 deformation gradient minus the elastic strain of its mean stress
+    (3D Hooke), with isochoric plastic flow (plane strain: total eps_zz = 0)."""
     C = F.T @ F
     w, V = np.linalg.eigh(C)
     H2 = (V * (0.5 * np.log(np.maximum(w, 1e-300)))) @ V.T
@@ -252,14 +291,18 @@ def section_plastic_strain(F: np.ndarray, sig: np.ndarray, mat) -> float:
     return float(math.sqrt(2.0 / 3.0 * (ep * ep).sum()))
 
 
-def fit_plastic(a: dict, E: float, material: dict, Ea: float) -> dict:
+def fit_plastic(a: dict, E: float, material: dict, Ea: float, fit_max: float = 0.05) -> dict:
     """Yield stress, hardening modulus and ultimate stress from the simulated loading diagram.
 
     * yield: the von Mises stress where the specimen's diagram leaves its elastic line by a
       strain offset of 5e-4 (offset yield; the curve is still uniform there);
-    * hardening: slope of the neck section's von Mises true stress against its kinematic plastic
-      strain over 0.01 < eps_p < 0.8 of the value at the first broken bond -- this is K_e
-      in eps_p (d sigma_y / d eps_p), not the tangent modulus E K_e / (E + K_e);
+    * hardening: slope of the neck section's von Mises stress against its kinematic plastic
+      strain over 0.01 < eps_p < ``hardening_fit_max`` (default 0.05, the small-strain range
+      of the MCA pair kinematics d eps = d r / R) -- this is K_e in eps_p
+      (d sigma_y / d eps_p), not the tangent modulus E K_e / (E + K_e).  The slope up to 0.8 of
+      the plastic strain at the first broken bond is reported too
+      (``hardening_modulus_large_strain_Pa``): there the small-strain pair kinematics make the
+      elements accumulate a few per cent more plastic strain than the lattice's finite strain;
     * ultimate: the largest von Mises true stress of the neck section (the stress at which the
       material breaks).
     """
@@ -274,10 +317,14 @@ def fit_plastic(a: dict, E: float, material: dict, Ea: float) -> dict:
         out["yield_stress_Pa"] = float(seq[i - 1] + f * (seq[i] - seq[i - 1])) if i > 0 else float(seq[i])
     ep, sq = a["section_plastic_strain"], a["section_von_mises_Pa"]
     epm = ep[pre].max() if pre.any() else 0.0
-    sel = pre & (ep > 0.01) & (ep < 0.8 * epm)
+    sel = pre & (ep > 0.01) & (ep < min(fit_max, 0.8 * epm))
     if sel.sum() >= 3:
         out["hardening_modulus_Pa"], _ = linear_fit(ep[sel], sq[sel])
         out["hardening_fit_range"] = [float(ep[sel].min()), float(ep[sel].max())]
+    sel = pre & (ep > 0.01) & (ep < 0.8 * epm)
+    if sel.sum() >= 3:
+        out["hardening_modulus_large_strain_Pa"], _ = linear_fit(ep[sel], sq[sel])
+        out["hardening_large_strain_range"] = [float(ep[sel].min()), float(ep[sel].max())]
     out["ultimate_stress_Pa"] = float(sq.max())
     out["ultimate_engineering_stress_Pa"] = float(sig.max())
     out["fractured"] = bool(a["broken_bonds"][-1] > 0)
