@@ -71,8 +71,9 @@ class Trapezoid(Shape):
     def contains(self, x, y):
         s = (y - self.y_base) / self.height           # 0 at the base, 1 at the top
         half = 0.5 * (self.base + (self.top - self.base) * s)
-        e = 1e-9 * abs(self.height)
-        return (s >= -e) & (s <= 1.0 + e) & (np.abs(x - self.xc) <= half + e)
+        e = 1e-9
+        ex = 1e-6 * max(self.base, self.top, abs(self.height))   # lattice points on the flank count
+        return (s >= -e) & (s <= 1.0 + e) & (np.abs(x - self.xc) <= half + ex)
 
     def bounds(self):
         y0, y1 = sorted((self.y_base, self.y_base + self.height))

@@ -123,7 +123,7 @@ class System:
         self.E, self.EI = E, EI
         self.face_area = face_area(scene.d, scene.thickness)
         self.cell_volume = vol
-        self.skin = 0.1 * scene.d
+        self.skin = 0.5 * scene.d   # < sqrt(3) - 1 - bond_tol: no second neighbours in the list
         self.adh_range = 0.0
         self._initial_pairs()
 

@@ -4,5 +4,6 @@ from mcaframe.hookspecs import hookimpl
 
 @hookimpl
 def mcaframe_scenes():
+    from .asperity import AsperityContact
     from .tension import Tension
-    return [Tension]
+    return [Tension, AsperityContact]
