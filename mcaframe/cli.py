@@ -16,8 +16,15 @@ from .errors import UserError
 def _cmd_run(args) -> int:
     from .recipe import load_recipe
     from .runner import run_recipe
-    recipe = load_recipe(args.recipe, args.set or [])
-    summary = run_recipe(recipe, args.out, progress=not args.no_progress, quiet=args.quiet)
+    if args.recipe is None and args.resume is None:
+        raise UserError("give a recipe, or --resume CHECKPOINT", file="mcaframe run",
+                        allowed="mcaframe run RECIPE --out DIR, or mcaframe run --resume CKPT --out DIR")
+    recipe = load_recipe(args.recipe, args.set or []) if args.recipe else None
+    if recipe is None and args.set:
+        raise UserError("--set needs a recipe (a resumed run continues the checkpoint's recipe)",
+                        file="--set", value=args.set[0])
+    summary = run_recipe(recipe, args.out, progress=not args.no_progress, quiet=args.quiet,
+                         resume=args.resume)
     keep = {k: v for k, v in summary.items() if k not in ("recipe", "versions", "laws", "plots")}
     if not args.quiet:
         print(json.dumps(keep, indent=2, default=str))
@@ -48,7 +55,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="mcaframe", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a recipe")
-    r.add_argument("recipe")
+    r.add_argument("recipe", nargs="?", help="recipe file (TOML); optional with --resume")
+    r.add_argument("--resume", metavar="CHECKPOINT", help="continue the run saved in this checkpoint")
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a recipe value by its dotted path (repeatable)")

@@ -75,6 +75,7 @@ class Integrator:
         ctrl[C_STOP_BREAK] = 1.0 if stop_on_break else 0.0
         self.ctrl = ctrl
         self.acc = np.zeros(len(L.ACC_FIELDS))
+        self.on_break: Callable[["Integrator"], None] | None = None
         self.ke_presc0 = self._ke(prescribed=True)
         self._ke0 = self._ke()
         self._el0 = 0.0
@@ -89,16 +90,62 @@ class Integrator:
         b0 = self.acc[L.ABROKEN]
         left = int(nsteps)
         while left > 0:
-            done = self.kernel(left, self.dt, self.t, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
+            nb0 = self.acc[L.ABROKEN]
+            done = self.kernel(left, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
                                self.ctrl, *self.model.param_arrays(), self.acc)
-            self.t += done * self.dt
             self.step += done
+            self.t = self.step * self.dt
             left -= done
-            if left > 0 or self._moved():
+            if self.on_break is not None and self.acc[L.ABROKEN] > nb0:
+                self.on_break(self)
+            if self._moved():
                 s.rebuild()
         if not np.isfinite(s.E[L.EX]).all():
             raise FloatingPointError(f"the state became non-finite by step {self.step}")
         return int(self.acc[L.ABROKEN] - b0)
+
+    # --- checkpoint state ---------------------------------------------------------------------
+    def state(self) -> tuple[dict, dict]:
+        """Everything needed to continue the run: (groups of named arrays, JSON metadata)."""
+        s = self.sys
+        groups = {
+            "elements": {n: s.E[k].copy() for k, n in enumerate(L.E_FIELDS)},
+            "element_ints": {n: s.EI[k].copy() for k, n in enumerate(L.EI_FIELDS)},
+            "pairs": {n: s.PF[k].copy() for k, n in enumerate(L.P_FIELDS)},
+            "pair_ints": {n: s.PI[k].copy() for k, n in enumerate(L.PI_FIELDS)},
+            "integrator": {"acc": self.acc.copy(), "ctrl": self.ctrl.copy()},
+            "law_params": {f: np.asarray(v).copy() for f, v in self.model.params.items()},
+        }
+        meta = {"step": int(self.step), "dt": self.dt, "ke_presc0": self.ke_presc0,
+                "ke0": self._ke0, "el0": self._el0, "n": s.n,
+                "acc_fields": list(L.ACC_FIELDS), "laws": self.model.describe()}
+        return groups, meta
+
+    def load_state(self, groups: dict, meta: dict, source: str = "checkpoint"):
+        from .errors import UserError
+        s = self.sys
+        try:
+            if int(meta["n"]) != s.n:
+                raise UserError("checkpoint does not match the recipe's scene", file=source,
+                                value=f"{meta['n']} elements, the recipe builds {s.n}")
+            E = np.stack([groups["elements"][n] for n in L.E_FIELDS]).astype(np.float64)
+            EI = np.stack([groups["element_ints"][n] for n in L.EI_FIELDS]).astype(np.int32)
+            PF = np.stack([groups["pairs"][n] for n in L.P_FIELDS]).astype(np.float64)
+            PI = np.stack([groups["pair_ints"][n] for n in L.PI_FIELDS]).astype(np.int32)
+        except KeyError as e:
+            raise UserError(f"checkpoint lacks the field {e}", file=source,
+                            allowed="a checkpoint written by this version of mcaframe") from None
+        s.E, s.EI = np.ascontiguousarray(E), np.ascontiguousarray(EI)
+        s.PF, s.PI = np.ascontiguousarray(PF), np.ascontiguousarray(PI)
+        s._csr()
+        self.acc[:] = groups["integrator"]["acc"]
+        self.ctrl[:] = groups["integrator"]["ctrl"]
+        for f, v in groups.get("law_params", {}).items():
+            self.model.params[f] = np.asarray(v, np.float64).copy()
+        self.dt = float(meta["dt"])
+        self.step = int(meta["step"])
+        self.t = self.step * self.dt
+        self.ke_presc0, self._ke0, self._el0 = meta["ke_presc0"], meta["ke0"], meta["el0"]
 
     def _moved(self) -> bool:
         E = self.sys.E

@@ -132,7 +132,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
         return True
 
     @nb.njit(parallel=parallel, fastmath=False, nogil=True)
-    def run_steps(nsteps, dt, t0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p, ad_p, fc_p,
+    def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p, ad_p, fc_p,
                   acc):
         """Advance up to ``nsteps`` steps; return the number done (stops early when an element
         moved more than half the Verlet skin since the last neighbour rebuild, or a bond broke
@@ -147,8 +147,9 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
         skin2 = ctrl[C_SKIN2]
         drag = ctrl[C_DRAG]
         done = 0
-        t = t0
         for step in range(nsteps):
+            # time from the step count, so any chunking of a run gives the same numbers
+            t = (step0 + step) * dt
             th_half = _ramp(t + 0.5 * dt, tr)
             th_full = _ramp(t + dt, tr)
             # ---- 1. half kick + drift ------------------------------------------------------
@@ -619,7 +620,6 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
             acc[ARYF] = ryf
             acc[ARXD] = rxd
             acc[ARYD] = ryd
-            t += dt
             done += 1
             if moved > 0:
                 break

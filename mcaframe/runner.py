@@ -102,63 +102,109 @@ def _jsonable(o):
     return str(o)
 
 
-def run_recipe(recipe: Recipe, out_dir: str | Path, *, progress: bool = True,
-               quiet: bool = False) -> dict:
+def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = True,
+               quiet: bool = False, resume: str | Path | None = None) -> dict:
+    """Run a recipe (or continue the run saved in the checkpoint ``resume``)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
+    ck_groups = ck_meta = None
+    if resume is not None:
+        from .recorders.checkpoint import read_checkpoint
+        ck_groups, ck_meta = read_checkpoint(resume)
+        if recipe is None:
+            if "recipe" not in ck_meta:
+                raise UserError("checkpoint holds no recipe", file=str(resume),
+                                allowed="a checkpoint written by 'mcaframe run'")
+            recipe = Recipe(ck_meta["recipe"], source=f"{resume} (recipe)")
     scene, integ, opts = build(recipe)
     nsteps = scene.total_steps(integ)
     every = int(opts["output_every"]) or scene.output_every(integ, nsteps)
-    if not quiet:
-        print(f"mcaframe {__version__}: scene '{scene.name}', {integ.sys.n} elements, "
-              f"{integ.sys.n_bonded()} bonds, dt = {integ.dt:.3e} s, {nsteps} steps", file=sys.stderr)
-    recs = open_recorders(recipe, out, integ)
     rows: list[dict] = []
+    if ck_groups is not None:
+        integ.load_state(ck_groups, ck_meta["integrator"], source=str(resume))
+        scene.load_state(ck_meta.get("scene", {}), integ)
+        rows = _read_rows(out / "load_curve.csv", integ.step)
+    if not quiet:
+        what = "continuing" if resume else "running"
+        print(f"mcaframe {__version__}: {what} scene '{scene.name}', {integ.sys.n} elements, "
+              f"{integ.sys.n_bonded()} bonds, dt = {integ.dt:.3e} s, {nsteps} steps"
+              + (f" from step {integ.step}" if resume else ""), file=sys.stderr)
+    cad = Cadence(recipe, integ, every)
+    cad.bind(out, nsteps)
+    recs = open_recorders(recipe, out, integ, append=resume is not None)
     csv_path = out / "load_curve.csv"
     fcsv = open(csv_path, "w", newline="", encoding="utf-8")
     writer = None
     prog = Progress(integ.sys.n, progress and not quiet)
     status = "completed"
     t_run = time.perf_counter()
+    step0 = integ.step
 
-    def observe(it):
+    def write_row(row):
         nonlocal writer
-        row = scene.observe(it)
-        rows.append(row)
-        scene.update_loading(it)
         if writer is None:
             writer = csv.DictWriter(fcsv, fieldnames=list(row))
             writer.writeheader()
         writer.writerow(row)
-        fcsv.flush()
-        for r in recs:
-            r.write(it.snapshot(scalars=row))
 
+    for r in rows:
+        write_row(r)
+
+    def record(it, event, row):
+        for r in recs:
+            r.write(it.snapshot(event=event, scalars=row))
+
+    def observe(it):
+        row = scene.observe(it)
+        rows.append(row)
+        write_row(row)
+        fcsv.flush()
+        scene.update_loading(it)
+        if cad.frame_due(it):
+            record(it, "cadence", row)
+        if cad.checkpoint_due(it):
+            write_run_checkpoint(cad.checkpoint_path, recipe, scene, integ)
+
+    def on_break(it):
+        if recs and cad.break_due(it):
+            record(it, "bond_break", rows[-1] if rows else {})
+
+    integ.on_break = on_break if (recs and cad.on_break) else None
     try:
-        observe(integ)
-        integ.run(nsteps, every=every, callback=observe,
+        if ck_groups is None:
+            observe(integ)
+        integ.run(nsteps - integ.step, every=every, callback=observe,
                   progress=lambda d, t, e: prog(d, t, e))
     except KeyboardInterrupt:
         status = "interrupted"
         print("interrupted: writing the results computed so far", file=sys.stderr)
     finally:
         fcsv.close()
+        if recs and rows:
+            try:
+                record(integ, "final", rows[-1])
+            except Exception as e:
+                print(f"warning: final frame: {e}", file=sys.stderr)
         for r in recs:
             try:
                 r.close()
             except Exception as e:  # a recorder failing must not lose the results
                 print(f"warning: closing recorder {type(r).__name__}: {e}", file=sys.stderr)
+    if cad.checkpoint_path is not None:
+        write_run_checkpoint(cad.checkpoint_path, recipe, scene, integ)
     wall = time.perf_counter() - t_run
     summary = {"scene": scene.name, "status": status}
     if rows:
         summary.update(scene.summarize(integ, rows))
     summary["energy"] = integ.energies()
+    done = integ.step - step0
     summary["run"] = {"steps": integ.step, "dt_s": integ.dt, "simulated_time_s": integ.t,
                       "elements": integ.sys.n, "bonds_initial": integ.sys.nbond0,
                       "wall_time_s": wall, "total_time_s": time.perf_counter() - t_start,
-                      "element_steps_per_s": integ.sys.n * integ.step / max(wall, 1e-9),
-                      "threads": numba.get_num_threads() if opts["parallel"] else 1}
+                      "element_steps_per_s": integ.sys.n * done / max(wall, 1e-9),
+                      "threads": numba.get_num_threads() if opts["parallel"] else 1,
+                      "resumed_from": str(resume) if resume else None}
     summary["laws"] = integ.model.describe()
     summary["versions"] = {"mcaframe": __version__, "plugins": plugin_versions()}
     summary["recipe"] = recipe.resolved()
@@ -174,7 +220,93 @@ def run_recipe(recipe: Recipe, out_dir: str | Path, *, progress: bool = True,
     return summary
 
 
-def open_recorders(recipe: Recipe, out: Path, integ) -> list:
+def _read_rows(path: Path, upto_step: int) -> list[dict]:
+    """Rows of an earlier load_curve.csv up to ``upto_step`` (for a resumed run)."""
+    if not path.is_file():
+        return []
+    out = []
+    with open(path, newline="", encoding="utf-8") as f:
+        for r in csv.DictReader(f):
+            try:
+                row = {k: float(v) for k, v in r.items()}
+            except (TypeError, ValueError):
+                continue
+            if row.get("step", 0) <= upto_step:
+                out.append(row)
+    return out
+
+
+def write_run_checkpoint(path: Path, recipe: Recipe, scene, integ) -> None:
+    from .recorders.checkpoint import write_checkpoint
+    groups, meta = integ.state()
+    write_checkpoint(path, groups, {"integrator": meta, "recipe": recipe.resolved(),
+                                    "scene": scene.state(), "mcaframe": __version__})
+
+
+class Cadence:
+    """When to write recording frames and checkpoints (``[outputs]`` keys).
+
+    * ``every`` (steps) or ``every_time`` (simulated time): frames at that cadence, rounded to
+      whole load-curve rows (default: every row, about 300 a run);
+    * ``on_break`` (default true): an extra frame when bonds break, at most one per
+      ``break_min_steps`` (default 200) steps;
+    * ``checkpoint_every`` (steps, default: a tenth of the run): HDF5 checkpoints at row
+      boundaries, plus one at the end.
+    """
+
+    def __init__(self, recipe: Recipe, integ, every_rows_steps: int):
+        tab = recipe.section("outputs")
+        self.row = every_rows_steps
+        src = recipe.source
+        ev = tab.get("every")
+        et = tab.get("every_time")
+        if ev is not None and et is not None:
+            raise UserError("give either every or every_time", file=src, key="outputs.every_time",
+                            value=et, allowed="one of outputs.every (steps), outputs.every_time")
+        if et is not None:
+            from .units import to_si
+            ev = max(1, int(round(to_si(et, "s", source=src, key="outputs.every_time") / integ.dt)))
+        if ev is not None and (not isinstance(ev, int) or ev < 1):
+            raise UserError("must be a whole number of steps >= 1", file=src, key="outputs.every",
+                            value=ev, allowed="an integer >= 1")
+        self.every_rows = max(1, int(round((ev or every_rows_steps) / every_rows_steps)))
+        self.on_break = bool(tab.get("on_break", True))
+        self.break_min = int(tab.get("break_min_steps", 200))
+        self.last_break = -10 ** 12
+        self.nrow = 0
+        ck = tab.get("checkpoint")
+        self.checkpoint_path = None
+        if ck is not None:
+            if not isinstance(ck, str) or not ck:
+                raise UserError("must be a file name", file=src, key="outputs.checkpoint", value=ck,
+                                allowed="a path relative to --out, e.g. 'checkpoint.h5'")
+        self._ck_name = ck
+        ce = tab.get("checkpoint_every")
+        self.ck_every = ce
+        self.ck_row = None
+
+    def bind(self, out: Path, nsteps: int):
+        if self._ck_name is not None:
+            self.checkpoint_path = out / self._ck_name
+            steps = self.ck_every or max(self.row, nsteps // 10)
+            self.ck_row = max(1, int(round(steps / self.row)))
+
+    def frame_due(self, integ) -> bool:
+        due = self.nrow % self.every_rows == 0
+        self.nrow += 1
+        return due
+
+    def checkpoint_due(self, integ) -> bool:
+        return self.ck_row is not None and self.nrow > 1 and (self.nrow - 1) % self.ck_row == 0
+
+    def break_due(self, integ) -> bool:
+        if integ.step - self.last_break >= self.break_min:
+            self.last_break = integ.step
+            return True
+        return False
+
+
+def open_recorders(recipe: Recipe, out: Path, integ, append: bool = False) -> list:
     tab = dict(recipe.section("outputs"))
     if not tab:
         return []
@@ -190,5 +322,9 @@ def open_recorders(recipe: Recipe, out: Path, integ) -> list:
             if not isinstance(path, str) or not path:
                 raise UserError("must be a file name", file=recipe.source, key=f"outputs.{name}",
                                 value=path, allowed="a path relative to --out, e.g. 'run.mcap'")
-            recs.append(cls(out / path, opts, run_info))
+            target = out / path
+            if append and target.exists():
+                # a resumed run writes a new recording beside the first one
+                target = target.with_name(target.stem + f"_from{integ.step}" + target.suffix)
+            recs.append(cls(target, opts, run_info))
     return recs

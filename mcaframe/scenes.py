@@ -69,6 +69,13 @@ class Scene:
         """Steps between load-curve rows (``[run] output_every`` overrides it)."""
         return max(1, nsteps // 400)
 
+    def state(self) -> dict:
+        """JSON-serialisable scene state a checkpoint must carry (beyond the arrays)."""
+        return {}
+
+    def load_state(self, state: dict, integ) -> None:
+        """Restore :meth:`state` when a run is resumed."""
+
     def update_loading(self, integ) -> None:
         """Called after every output row; a scene may change its prescribed velocities here."""
 

@@ -150,6 +150,10 @@ class System:
         PF[L.PAREA] = self.face_area
         self.PF, self.PI = PF, PI
         self.nbond0 = int(bonded.sum())
+        bb = self.EI[L.IBODY, pi[bonded]]
+        self.bonds0_by_body = {int(k): int(v) for k, v in zip(*np.unique(bb, return_counts=True))}
+        for k in np.unique(self.EI[L.IBODY]):
+            self.bonds0_by_body.setdefault(int(k), 0)
         np.add.at(self.EI[L.INB0], pi[bonded], 1)
         np.add.at(self.EI[L.INB0], pj[bonded], 1)
         self._csr()

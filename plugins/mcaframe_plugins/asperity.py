@@ -11,10 +11,14 @@ Geometry (every value is a ``[scene]`` key; defaults in parentheses, with the re
 * substrate thickness (0.25 mm = 12 rows incl. the 2 outer rows; the paper leaves it open): thick
   enough that the asperity root is not in the held layer, thin enough for a run of minutes;
 * period (2.5 base widths): the upper asperity meets the lower one once, not its periodic image;
-* initial overlap: the paper's 2R/sqrt(3), read as the overlap of the element cells
-  (hexagons, which reach 2R/sqrt(3) above and below their centres): the centres of the two tip
-  rows are 2R/sqrt(3) apart vertically, so the tips interfere by d - 2R/sqrt(3) = 0.42 d of
-  disk contact ("low-angle contact");
+* initial overlap: the paper's 2R/sqrt(3), read literally as the overlap of the two asperity
+  profiles traced through their outermost element centres: the upper tip row lies 2R/sqrt(3)
+  *below* the lower tip row, so three rows interfere (the two tip rows, each with the other
+  body's second row 0.29 d away vertically).  The other reading -- overlap of the hexagonal
+  element cells, tip-row centres 2R/sqrt(3) *apart* -- is ``overlap = "-14.43 um"`` (for
+  d = 25 um, i.e. -2R/sqrt 3); with it the tips
+  only graze (0.42 d of disk interference) and the regime stays low up to sigma_0 = 0.95 sigma_b
+  (README, "The paper's scene");
 * loading: the outer 2 rows of the lower substrate are held still; those of the upper one move
   at v_x = V with v_y = 0 (kinematic interference), V = 10 m/s (V / c_s = 0.3 %: quasi-static;
   the paper gives no V), ramped smoothly over ``ramp_time``;
@@ -35,7 +39,7 @@ import numpy as np
 
 from mcaframe import layout as L
 from mcaframe.analysis.regime import classify_regime
-from mcaframe.analysis.wear import analyze_wear, count_bonds_per_body
+from mcaframe.analysis.wear import analyze_wear
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, Trapezoid, cell_area, hex_points
 from mcaframe.scenes import Scene
@@ -53,7 +57,8 @@ class AsperityContact(Scene):
                   default=0.25e-3, lo=0.0, lo_open=True),
         Parameter("outer_rows", "1", "rows of each substrate held by the boundary", default=2, lo=1, hi=10),
         Parameter("period_factor", "1", "period in x / asperity base width", default=2.5, lo=1.5, hi=20.0),
-        Parameter("overlap", "m", "vertical overlap of the tip cells (default 2R/sqrt 3)", lo=0.0),
+        Parameter("overlap", "m", "vertical overlap of the tip-row centres (default 2R/sqrt 3; "
+                  "negative = a vertical gap between them)", lo=-1.0),
         Parameter("velocity", "m/s", "sliding velocity V of the upper outer layer", default=10.0,
                   lo=0.0, lo_open=True),
         Parameter("ramp_time", "s", "smooth velocity ramp duration", default=2e-6, lo=0.0),
@@ -87,9 +92,8 @@ class AsperityContact(Scene):
         asp0 = Trapezoid(xc0, y_root, base, top, D)
         pts0 = hex_points(sub0 | asp0, d, (0.0, 0.0), period_x=Lx)
         y_tip0 = pts0[:, 1].max()
-        # upper body: tip row centre at y_tip0 + (2 R / sqrt 3 - overlap) + 2R/sqrt3 ... i.e. the
-        # tip cells overlap by `overlap`: centre distance = 2 (2R/sqrt 3) - overlap
-        y_tip1 = y_tip0 + 2.0 * d / SQRT3 - overlap
+        # upper body: its tip-row centres lie `overlap` below those of the lower tip row
+        y_tip1 = y_tip0 - overlap
         shift = top + 2 * d + p["clearance"]     # start: tips `clearance` apart (edges)
         xc1 = (xc0 - shift) % Lx
         y_root1 = y_tip1 + nrows_asp * dy
@@ -139,7 +143,7 @@ class AsperityContact(Scene):
     # --- observation -----------------------------------------------------------------------
     def _attach(self, integ):
         s = integ.sys
-        self.bonds0 = count_bonds_per_body(s.EI[L.IBODY], s.PI[L.QI], s.PI[L.QJ], s.PI[L.QSTATE])
+        self.bonds0 = dict(s.bonds0_by_body)
         self.asp_area = {b: float(self.asp_mask[s.EI[L.IBODY] == b].sum() * self.omega)
                          for b in (0, 1)}
         self.frames = {}
@@ -176,6 +180,15 @@ class AsperityContact(Scene):
         row.update({f"energy_{k}_J": v for k, v in en.items()})
         self.nrow += 1
         return row
+
+    def state(self):
+        return {"nrow": getattr(self, "nrow", 0), "last_wear": getattr(self, "last_wear", None)}
+
+    def load_state(self, state, integ):
+        self._attach(integ)
+        self.nrow = int(state.get("nrow", 0))
+        lw = state.get("last_wear")
+        self.last_wear = tuple(lw) if lw else None
 
     def _keep_frame(self, integ, snap):
         t = integ.t

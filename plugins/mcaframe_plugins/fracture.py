@@ -5,6 +5,8 @@ Both use the *element* stress tensors (seed eq. 3) of the two elements, averaged
 with sigma_b.  A broken bond becomes an unbonded pair: it keeps interacting by contact, friction
 and adhesion.
 """
+import math
+
 import numba as nb
 
 from mcaframe.hookspecs import hookimpl
@@ -27,6 +29,34 @@ VON_MISES = Law(
     params=(Parameter("tensile_strength", "Pa", "sigma_b", lo=0.0, lo_open=True,
                       material_key="tensile_strength"),),
     functions={"breaks": von_mises_breaks},
+)
+
+
+@nb.njit(inline="always")
+def _half_intensity(s, t, sm):
+    # pair-local stress intensity of one half; the normal term counts only in tension
+    n = s - sm if s > 0.0 else 0.0
+    return math.sqrt(3.0 * (n * n + t * t))
+
+
+@nb.njit(inline="always")
+def pair_von_mises_breaks(sa, sb, ta, tb, smi, smj, seqi, seqj, p):
+    return max(_half_intensity(sa, ta, smi), _half_intensity(sb, tb, smj)) >= p[0]
+
+
+PAIR_VON_MISES = Law(
+    family="fracture", name="pair_von_mises",
+    doc="""Pair-level von Mises criterion of the MCA formalism (Psakhie et al. 2013, Shilko et al.
+    2015 -- the seed paper's refs. 21-22 for eq. 6): each half's stress intensity
+    sigma_eq,ij = sqrt(3 [(sigma_ij - sigma_mean,i)^2 + tau_ij^2]), the normal term counted only
+    when sigma_ij > 0 (a compressed half breaks by shear only); the bond breaks when the larger of
+    the two halves reaches sigma_b.  In uniaxial (also plane-strain plastic) tension it equals the
+    element von Mises stress for every pair direction, so the tensile strength is sigma_b; near a
+    contact or crack tip it resolves the local stress of the pair, which the element average
+    smooths out.""",
+    params=(Parameter("tensile_strength", "Pa", "sigma_b", lo=0.0, lo_open=True,
+                      material_key="tensile_strength"),),
+    functions={"breaks": pair_von_mises_breaks},
 )
 
 
@@ -55,4 +85,4 @@ DRUCKER_PRAGER = Law(
 
 @hookimpl
 def mcaframe_fracture_laws():
-    return [VON_MISES, DRUCKER_PRAGER]
+    return [VON_MISES, PAIR_VON_MISES, DRUCKER_PRAGER]

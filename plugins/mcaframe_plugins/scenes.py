@@ -5,5 +5,8 @@ from mcaframe.hookspecs import hookimpl
 @hookimpl
 def mcaframe_scenes():
     from .asperity import AsperityContact
+    from .pulloff import PullOff
+    from .shear import SimpleShear
+    from .sliding import Sliding
     from .tension import Tension
-    return [Tension, AsperityContact]
+    return [Tension, AsperityContact, PullOff, Sliding, SimpleShear]

@@ -126,6 +126,14 @@ class Tension(Scene):
         # a row every 2e-5 of strain at the elastic rate (>= 100 rows in the elastic range)
         return max(1, int(2e-5 / self.p["strain_rate"] / integ.dt))
 
+    def state(self):
+        return {k: getattr(self, k) for k in ("last_strain", "last_stress", "max_stress")
+                if hasattr(self, k)}
+
+    def load_state(self, state, integ):
+        for k, v in state.items():
+            setattr(self, k, float(v))
+
     def update_loading(self, integ):
         r2 = self.p.get("plastic_strain_rate")
         if not hasattr(self, "last_strain"):
@@ -158,10 +166,11 @@ class Tension(Scene):
         self.section = np.where((col >= lo_c) & (col < hi_c))[0]
         self.sec_top = np.where((col >= lo_c) & (col < hi_c) & (row == self.nr - 1))[0]
         self.sec_bot = np.where((col >= lo_c) & (col < hi_c) & (row == 0))[0]
-        X0 = np.stack([E[L.EX, self.section], E[L.EY, self.section]], axis=1)
+        X = integ.sys.scene.x          # initial positions (also right after a resume)
+        X0 = X[self.section]
         self.sec_X0 = X0 - X0.mean(axis=0)
-        self.len0 = E[L.EX, self.top].mean() - E[L.EX, self.bot].mean()
-        self.wid0 = E[L.EY, self.right].mean() - E[L.EY, self.left].mean()
+        self.len0 = X[self.top, 0].mean() - X[self.bot, 0].mean()
+        self.wid0 = X[self.right, 1].mean() - X[self.left, 1].mean()
 
     def observe(self, integ):
         if not hasattr(self, "bot"):
@@ -263,7 +272,9 @@ class Tension(Scene):
         ax.set_ylabel("stress [MPa]")
         ttl = f"E = {summary['youngs_modulus_Pa']/1e9:.1f} GPa, nu = {summary['poisson_ratio']:.3f}"
         if "yield_stress_Pa" in summary:
-            ttl += f"\nsigma_y = {summary['yield_stress_Pa']/1e6:.0f} MPa, K_e = {summary['hardening_modulus_Pa']/1e6:.0f} MPa"
+            ttl += f"\nsigma_y = {summary['yield_stress_Pa']/1e6:.0f} MPa"
+            if "hardening_modulus_Pa" in summary:
+                ttl += f", K_e = {summary['hardening_modulus_Pa']/1e6:.0f} MPa"
             if summary.get("ultimate_stress_Pa"):
                 ttl += f", sigma_b = {summary['ultimate_stress_Pa']/1e6:.0f} MPa"
         ax.set_title(ttl, fontsize=9)

@@ -1,0 +1,3 @@
+from mcaframe.scenes import Scene
+class SimpleShear(Scene):
+    name = "simple_shear"

@@ -1,0 +1,3 @@
+from mcaframe.scenes import Scene
+class Sliding(Scene):
+    name = "sliding"
