@@ -104,6 +104,15 @@ class Integrator:
             raise FloatingPointError(f"the state became non-finite by step {self.step}")
         return int(self.acc[L.ABROKEN] - b0)
 
+    def compile(self) -> float:
+        """Compile the kernel now (a zero-step call); returns the seconds it took (about 0 when
+        this combination of laws was already compiled in this process)."""
+        s = self.sys
+        t0 = _time.perf_counter()
+        self.kernel(0, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
+                    self.ctrl, *self.model.param_arrays(), self.acc)
+        return _time.perf_counter() - t0
+
     # --- checkpoint state ---------------------------------------------------------------------
     def state(self) -> tuple[dict, dict]:
         """Everything needed to continue the run: (groups of named arrays, JSON metadata)."""

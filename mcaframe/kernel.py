@@ -195,6 +195,9 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
             # ---- 3. mean-stress increments (block Jacobi, warm start) ---------------------
             if MANY:
                 for it in range(n_iter):
+                    # ping-pong buffers, arranged so that the last sweep writes EDSM
+                    dst = EDSM if (n_iter - 1 - it) % 2 == 0 else EDSMN
+                    src = EDSMN if dst == EDSM else EDSM
                     for i in loop(N):
                         mi = EI[IMAT, i]
                         Gi = MAT[mi, MG]
@@ -231,7 +234,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                                 # like this element (exact for homogeneous deformation)
                                 csum += c * (Ai - MAT[mj, MA])
                             else:
-                                num += c * MAT[mj, MA] * E[EDSM, j]
+                                num += c * MAT[mj, MA] * E[src, j]
                                 csum += c * Ai
                             nb_ += 1
                         nmiss = NC - nb_
@@ -239,9 +242,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                             nmiss = 0
                         D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
                         kd = Ki / D
-                        E[EDSMN, i] = kd * num / (1.0 + kd * csum)
-                    for i in loop(N):
-                        E[EDSM, i] = E[EDSMN, i]
+                        E[dst, i] = kd * num / (1.0 + kd * csum)
             # ---- 4. pair update: elastic trial + contact rules -----------------------------
             e_cont = 0.0
             e_fric = 0.0

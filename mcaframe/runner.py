@@ -130,6 +130,9 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
         print(f"mcaframe {__version__}: {what} scene '{scene.name}', {integ.sys.n} elements, "
               f"{integ.sys.n_bonded()} bonds, dt = {integ.dt:.3e} s, {nsteps} steps"
               + (f" from step {integ.step}" if resume else ""), file=sys.stderr)
+    t_c = integ.compile()
+    if not quiet and t_c > 1.0:
+        print(f"  compiled the kernel for these laws in {t_c:.1f} s", file=sys.stderr)
     cad = Cadence(recipe, integ, every)
     cad.bind(out, nsteps)
     recs = open_recorders(recipe, out, integ, append=resume is not None)
@@ -204,6 +207,7 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
                       "wall_time_s": wall, "total_time_s": time.perf_counter() - t_start,
                       "element_steps_per_s": integ.sys.n * done / max(wall, 1e-9),
                       "threads": numba.get_num_threads() if opts["parallel"] else 1,
+                      "compile_time_s": t_c,
                       "resumed_from": str(resume) if resume else None}
     summary["laws"] = integ.model.describe()
     summary["versions"] = {"mcaframe": __version__, "plugins": plugin_versions()}

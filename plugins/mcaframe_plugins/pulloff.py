@@ -247,6 +247,7 @@ class PullOff(Scene):
             "driven_velocity_m_s": float(E[L.EVY, self.drv].mean()),
             "interface_pairs_touching": int((sub == L.TOUCHING).sum()),
             "interface_pairs_open": int((sub == L.OPEN).sum()),
+            "separated": int(self.t_sep is not None),
         }
         en = integ.energies()
         row.update({f"energy_{k}_J": v for k, v in en.items()})
@@ -257,10 +258,16 @@ class PullOff(Scene):
         A = self.area
         en = integ.energies()
         left = en["kinetic"] + en["elastic"]
-        diss = en["damping_dissipation"] + en["contact_dissipation"]
-        w_sep = (en["external_work"] - left - diss) / A
+        bulk = en["damping_dissipation"]
+        w_sep = (en["external_work"] - left - bulk) / A
         w_law = self._law_w(integ)
-        ipk = int(np.argmax(a["traction_Pa"]))
+        # the interface traction is the driven reaction while the faces are still attached;
+        # after the release the reaction is the upper block's ringing, not an interface force
+        att = a["separated"] == 0
+        if not att.any():
+            att[:] = True
+        tr = np.where(att, a["traction_Pa"], -np.inf)
+        ipk = int(np.argmax(tr))
         out = {
             "interface_area_m2": A,
             "peak_traction_Pa": float(a["traction_Pa"][ipk]),
@@ -275,7 +282,9 @@ class PullOff(Scene):
             "work_of_separation_lattice_expected_J_m2": 2.0 / SQRT3 * w_law,
             "external_work_J_m2": en["external_work"] / A,
             "energy_left_in_blocks_J_m2": left / A,
-            "dissipation_J_m2": diss / A,
+            "damping_dissipation_J_m2": bulk / A,
+            "contact_dissipation_J_m2": en["contact_dissipation"] / A,
+            "balance_residual_J_m2": en["balance_residual"] / A,
             "separated": self.t_sep is not None,
             "separation_time_s": self.t_sep,
             "final_opening_m": float(a["opening_m"][-1]),

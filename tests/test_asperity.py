@@ -1,0 +1,97 @@
+"""The paper's scene (coarse variant): the wear regime switches with the adhesion stress.
+
+Seed paper, section 2: with the rail steel and mu = 0, weak adhesion gives slipping (low wear, no
+separated fragment) and strong adhesion gives grinding or breakaway (fragments).  The tests check
+the two ends the issue names (sigma_0 = 0.1 sigma_b and 0.95 sigma_b) on the coarse recipe, plus
+bookkeeping that can be checked independently of the wear code: the worn mass equals the
+detached element count times Omega h rho, and the energy balance closes.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from mcaframe.recipe import load_recipe
+from mcaframe.runner import run_recipe
+
+RECIPE = "recipes/asperity_contact_small.toml"
+SIGMA_B = 920e6
+
+
+def _run(tmp_path, sigma0, extra=()):
+    rec = load_recipe(RECIPE, ["run.parallel=false", f"laws.adhesion.stress={sigma0!r}", *extra])
+    out = tmp_path / f"s{int(sigma0 / 1e6)}"
+    run_recipe(rec, out, progress=False, quiet=True)
+    return json.loads((out / "summary.json").read_text()), out
+
+
+@pytest.fixture(scope="module")
+def low(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("low"), 0.1 * SIGMA_B)
+
+
+@pytest.fixture(scope="module")
+def high(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("high"), 0.95 * SIGMA_B)
+
+
+def test_weak_adhesion_gives_low_wear(low):
+    s, _ = low
+    assert s["regime"] == "low", s["regime_detail"]
+    assert s["fragments"] == 0
+    assert s["wear_mass_kg"] == 0.0
+
+
+def test_strong_adhesion_gives_high_wear(high):
+    s, _ = high
+    assert s["regime"] == "high", s["regime_detail"]
+    assert s["fragments"] >= 1
+    assert s["wear_mass_kg"] > 0.0
+
+
+def test_worn_mass_is_detached_elements_times_cell_mass(high):
+    s, _ = high
+    d = s["element_size_m"]
+    h = s["thickness_m"]
+    omega = math.sqrt(3.0) / 2.0 * d * d
+    n = sum(s["fragment_sizes"])
+    assert s["wear_mass_kg"] == pytest.approx(n * omega * h * 7800.0, rel=1e-12)
+
+
+def test_outputs_written(low):
+    s, out = low
+    for f in ("summary.json", "load_curve.csv", "structure.png", "forces.png"):
+        assert (out / f).stat().st_size > 0
+    with open(out / "load_curve.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {"friction_force_N", "normal_force_N", "sliding_m", "wear_mass_kg"} <= set(rows[0])
+    # the pass covers the configured sliding distance
+    assert float(rows[-1]["sliding_m"]) == pytest.approx(s["sliding_distance_m"], rel=1e-9)
+    for k in ("regime", "wear_mass_kg", "fragments", "broken_bonds", "transferred_mass_kg",
+              "friction_force_peak_N", "friction_force_mean_N", "energy"):
+        assert k in s
+
+
+@pytest.mark.parametrize("case", ["low", "high"])
+def test_energy_balance_closes(case, request):
+    s, _ = request.getfixturevalue(case)
+    e = s["energy"]
+    # external work = kinetic + elastic + all dissipation channels (independent accumulators)
+    assert abs(e["balance_residual"]) < 0.02 * e["external_work"]
+
+
+def test_momentum_reaction_balance(low):
+    """Newton's third law through the bodies: after the pass, with the bodies at rest, the
+    tangential reactions on the driven and fixed layers are equal and opposite; during contact
+    their time averages balance too (quasi-static, V << c_s)."""
+    s, out = low
+    with open(out / "load_curve.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    fd = np.array([float(r["friction_force_N"]) for r in rows])
+    ff = np.array([float(r["fixed_fx_N"]) for r in rows])
+    peak = np.abs(fd).max()
+    assert abs(fd.mean() + ff.mean()) < 0.05 * peak
