@@ -137,9 +137,9 @@ class Integrator:
             if int(meta["n"]) != s.n:
                 raise UserError("checkpoint does not match the recipe's scene", file=source,
                                 value=f"{meta['n']} elements, the recipe builds {s.n}")
-            E = np.stack([groups["elements"][n] for n in L.E_FIELDS]).astype(np.float64)
+            E = np.stack([groups["elements"][n] for n in L.E_FIELDS]).astype(s.dtype)
             EI = np.stack([groups["element_ints"][n] for n in L.EI_FIELDS]).astype(np.int32)
-            PF = np.stack([groups["pairs"][n] for n in L.P_FIELDS]).astype(np.float64)
+            PF = np.stack([groups["pairs"][n] for n in L.P_FIELDS]).astype(s.dtype)
             PI = np.stack([groups["pair_ints"][n] for n in L.PI_FIELDS]).astype(np.int32)
         except KeyError as e:
             raise UserError(f"checkpoint lacks the field {e}", file=source,

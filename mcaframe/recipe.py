@@ -51,7 +51,9 @@ RUN_KEYS = {
     "output_every": Parameter("output_every", "1", "steps between load-curve rows", default=0, lo=0),
     "threads": Parameter("threads", "1", "Numba threads (0 = all cores)", default=0, lo=0),
 }
-RUN_FLAGS = {"parallel": (True, False), "plane": ("strain", "stress"), "precision": ("float64",)}
+# precision: storage of the element and pair state (arithmetic inside the kernel is float64)
+RUN_FLAGS = {"parallel": (True, False), "plane": ("strain", "stress"),
+             "precision": ("float64", "float32")}
 
 
 @dataclass

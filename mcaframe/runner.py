@@ -51,7 +51,8 @@ def build(recipe: Recipe):
                         file=recipe.source, key="run.plane", value="stress", allowed="strain")
     scene = available[stype](recipe, material, model)
     sd = scene.build()
-    system = System(sd, plane=opts["plane"])
+    system = System(sd, plane=opts["plane"],
+                    dtype=np.float32 if opts["precision"] == "float32" else np.float64)
     if opts["threads"]:
         numba.set_num_threads(max(1, min(int(opts["threads"]), numba.config.NUMBA_NUM_THREADS)))
     iopts = dict(dt=opts["dt"], dt_factor=opts["dt_factor"], damping=opts["damping"],

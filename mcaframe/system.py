@@ -89,7 +89,7 @@ class SceneData:
 class System:
     """State arrays (structure of arrays) plus the neighbour list."""
 
-    def __init__(self, scene: SceneData, plane: str = "strain"):
+    def __init__(self, scene: SceneData, plane: str = "strain", dtype=np.float64):
         self.scene = scene
         n = scene.x.shape[0]
         if n == 0:
@@ -100,6 +100,7 @@ class System:
         self.box = (float(scene.box[0]), float(scene.box[1]))
         self.plane = plane
         self.MAT = np.array([m.row(plane) for m in scene.materials])
+        self.dtype = np.dtype(dtype)
         E = np.zeros((len(L.E_FIELDS), n))
         R = 0.5 * scene.d
         mat = np.asarray(scene.material, np.int32)
@@ -120,7 +121,7 @@ class System:
         EI[L.IGROUP] = scene.group
         EI[L.IMAT] = mat
         EI[L.IBC] = scene.bcmask
-        self.E, self.EI = E, EI
+        self.E, self.EI = E.astype(self.dtype), EI
         self.face_area = face_area(scene.d, scene.thickness)
         self.cell_volume = vol
         self.skin = 0.5 * scene.d   # < sqrt(3) - 1 - bond_tol: no second neighbours in the list
@@ -148,7 +149,7 @@ class System:
         PF[L.PGAP] = np.where(bonded | touching, 0.0, gap)
         self._set_geometry(PF, pi, pj, r)
         PF[L.PAREA] = self.face_area
-        self.PF, self.PI = PF, PI
+        self.PF, self.PI = PF.astype(self.dtype), PI
         self.nbond0 = int(bonded.sum())
         bb = self.EI[L.IBODY, pi[bonded]]
         self.bonds0_by_body = {int(k): int(v) for k, v in zip(*np.unique(bb, return_counts=True))}
@@ -189,7 +190,7 @@ class System:
         keep |= np.isin(old_key, new_key, assume_unique=True)
         add = ~np.isin(new_key, old_key, assume_unique=True)
         ai, aj, ar = ci[add], cj[add], cr[add]
-        PFn = np.zeros((PF.shape[0], ai.shape[0]))
+        PFn = np.zeros((PF.shape[0], ai.shape[0]), PF.dtype)
         PIn = np.zeros((PI.shape[0], ai.shape[0]), np.int32)
         PIn[L.QI], PIn[L.QJ] = ai, aj
         PIn[L.QSTATE] = 2
