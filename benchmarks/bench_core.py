@@ -227,6 +227,8 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=None)
     ap.add_argument("--no-fresh", action="store_true", help="skip the fresh-process compile runs")
+    ap.add_argument("--no-compile", action="store_true", help="skip all compile-time measurements")
+    ap.add_argument("--kernels", default="ser,par", help="ser, par or both (ser,par)")
     args = ap.parse_args(argv)
     rounds = args.rounds or (3 if args.quick else 5)
     target = 0.4 if args.quick else 1.0
@@ -237,26 +239,28 @@ def main(argv=None):
           f"load average at start {os.getloadavg()[0]:.2f}")
 
     # ---- compile times ----------------------------------------------------------------------
+    kinds = [k.strip() for k in args.kernels.split(",")]
+    pars = [p for p, tag in ((False, "ser"), (True, "par")) if tag in kinds]
     comp = {}
-    for par in (False, True):
+    bare_comp = {}
+    fresh = {}
+    for par in ([] if args.no_compile else pars):
         for name, laws in LAWS.items():
             comp[(name, par)] = compile_time(lambda n, laws=laws, par=par: mca_integrator(n, laws, par))
-    bare_comp = {}
-    for par in (False, True):
+    for par in ([] if args.no_compile else pars):
         sysm = block(2000)
         b = Bare(sysm, par, 1e-9)
         t = time.perf_counter()
         b.advance(1)
         bare_comp[par] = time.perf_counter() - t
-    fresh = {}
-    if not args.no_fresh:
-        for par in (False, True):
+    if not (args.no_fresh or args.no_compile):
+        for par in pars:
             fresh[par] = [fresh_process_first_step(par) for _ in range(2)]
 
     # ---- throughput ---------------------------------------------------------------------------
     variants = {}
     for n in sizes:
-        for par in (False, True):
+        for par in pars:
             tag = "par" if par else "ser"
             for name, laws in LAWS.items():
                 it = mca_integrator(n, laws, par)
@@ -266,11 +270,14 @@ def main(argv=None):
     steps = {k: calibrate(v, v.sys.n if isinstance(v, Integrator) else v.n, target)
              for k, v in variants.items()}
     res = {k: [] for k in variants}
+    loads = []
     for _ in range(rounds):
         for k, v in variants.items():
             n = v.sys.n if isinstance(v, Integrator) else v.n
             res[k].append(rate(v, n, steps[k]))
+        loads.append(os.getloadavg()[0])
     med = {k: statistics.median(v) for k, v in res.items()}
+    best = {k: max(v) for k, v in res.items()}
     spread = {k: (max(v) - min(v)) / statistics.median(v) for k, v in res.items()}
     for k, v in variants.items():
         if isinstance(v, Integrator):
@@ -278,12 +285,13 @@ def main(argv=None):
 
     # ---- report -------------------------------------------------------------------------------
     print()
-    print("throughput [element-steps/s] (median of %d interleaved rounds; spread = (max-min)/median)"
-          % rounds)
+    print("throughput [element-steps/s] (median of %d interleaved rounds; spread = (max-min)/median;"
+          " best = fastest round)" % rounds)
+    print("load average after each round: " + ", ".join(f"{x:.2f}" for x in loads))
     print(f"{'N':>7} {'kernel':>6} {'MCA elastic':>12} {'bare lattice':>13} {'MCA/bare':>9} "
           f"{'plast on/none':>14} {'frac on/none':>13}")
     for n in sizes:
-        for tag in ("ser", "par"):
+        for tag in [t for t in ("ser", "par") if t in kinds]:
             nn = variants[(n, tag, "elastic")].sys.n
             e, b = med[(n, tag, "elastic")], med[(n, tag, "bare")]
             pl = med[(n, tag, "plast_on")] / e
@@ -291,15 +299,24 @@ def main(argv=None):
             lab = "serial" if tag == "ser" else f"{thr} thr"
             print(f"{nn:>7} {lab:>6} {e:12.3e} {b:13.3e} {e / b:9.3f} {1 / pl:14.3f} {1 / fr:13.3f}"
                   f"   (spread {spread[(n, tag, 'elastic')]:.0%} / {spread[(n, tag, 'bare')]:.0%})")
-    for n in sizes:
+            eb, bb = best[(n, tag, "elastic")], best[(n, tag, "bare")]
+            print(f"{'':>7} {'best':>6} {eb:12.3e} {bb:13.3e} {eb / bb:9.3f} "
+                  f"{eb / best[(n, tag, 'plast_on')]:14.3f} {eb / best[(n, tag, 'frac_on')]:13.3f}")
+    for n in (sizes if len(pars) == 2 else []):
         nn = variants[(n, "par", "elastic")].sys.n
         sp = med[(n, "par", "elastic")] / med[(n, "ser", "elastic")]
         spb = med[(n, "par", "bare")] / med[(n, "ser", "bare")]
         print(f"parallel speed-up at N = {nn}: MCA {sp:.2f}x, bare {spb:.2f}x on {thr} threads")
+        if best[(n, "par", "bare")] < 1.2 * best[(n, "ser", "bare")]:
+            print(f"  WARNING: the bare kernel did not scale on {thr} threads at N = {nn}: other "
+                  "processes hold the cores, and OpenMP threads that spin at the ~10 barriers of "
+                  "each step then wait for a descheduled thread -- the parallel numbers above "
+                  "measure the machine's load, not the kernels.  Rerun on an idle machine.")
     print("  (plast/frac columns: time per step with the family on (never active) / off)")
     print()
-    print("compile: first advance(1) of a new kernel / second (in-process cache) [s]")
-    for par in (False, True):
+    if comp:
+        print("compile: first advance(1) of a new kernel / second (in-process cache) [s]")
+    for par in (pars if comp else []):
         for name in LAWS:
             f, s = comp[(name, par)]
             print(f"  {'parallel' if par else 'serial':>8} {name:>9}: {f:7.2f} / {s:.4f}")
@@ -309,6 +326,10 @@ def main(argv=None):
         for par, runs in fresh.items():
             print(f"  {'parallel' if par else 'serial':>8}: " +
                   ", ".join(f"{a:.2f} / {b:.2f}" for a, b in runs))
+    try:
+        print(f"numba threading layer: {nb.threading_layer()}")
+    except ValueError:
+        pass
     print(f"load average at end {os.getloadavg()[0]:.2f}")
     return med
 

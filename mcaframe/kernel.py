@@ -131,7 +131,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
             return False
         return True
 
-    @nb.njit(parallel=parallel, fastmath=False, nogil=True)
+    @nb.njit(parallel=parallel, fastmath=False, nogil=True, error_model="numpy")
     def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p, ad_p, fc_p,
                   acc):
         """Advance up to ``nsteps`` steps; return the number done (stops early when an element

@@ -173,3 +173,34 @@ def test_driven_block_balance(make_block, make_integrator, damping):
     assert e["external_work"] > 0
     assert e["external_work"] == pytest.approx(w_ref, rel=0.01)
     assert abs(e["balance_residual"]) < 5e-3 * e["external_work"]
+
+
+def test_parallel_kernel_matches_serial(make_block, make_integrator):
+    """The prange kernel (2 threads) gives the serial kernel's state: every element and pair
+    loop is independent, only the scalar accumulators (energies, reactions) are reductions
+    whose order may differ.  (Compiling the parallel kernel takes ~20 s.)"""
+    import numba
+
+    states = []
+    for parallel in (False, True):
+        sysm = make_block(20, 20, nu=0.4)
+        smooth_velocity(sysm)
+        E = sysm.E
+        top = E[L.EY] > E[L.EY].max() - 0.5 * D
+        sysm.EI[L.IBC, top] = L.BC_X | L.BC_Y
+        sysm.EI[L.IGROUP, top] = 2
+        E[L.EBCVY, top] = 2.0
+        nthreads = numba.get_num_threads()
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        try:
+            integ = make_integrator(sysm, parallel=parallel, damping=0.1)
+            integ.advance(300)
+        finally:
+            numba.set_num_threads(nthreads)
+        states.append((sysm.E.copy(), sysm.PF.copy(), integ.energies(), integ.reactions()))
+    (E0, P0, e0, r0), (E1, P1, e1, r1) = states
+    np.testing.assert_array_equal(E0, E1)
+    np.testing.assert_array_equal(P0, P1)
+    for k in ("kinetic", "elastic", "external_work", "damping_dissipation"):
+        assert e1[k] == pytest.approx(e0[k], rel=1e-10, abs=1e-30)
+    assert r1["driven_fy"] == pytest.approx(r0["driven_fy"], rel=1e-10)

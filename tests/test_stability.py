@@ -198,10 +198,11 @@ def test_largest_allowed_damping_is_stable_at_default_dt(make_periodic_box, make
     assert r < 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="a diverging run raises ZeroDivisionError from the "
-                   "kernel (or MemoryError/ValueError from find_pairs in an open box) instead "
-                   "of the FloatingPointError that the runner/CLI turn into 'unstable'")
 def test_divergence_is_reported_as_floating_point_error(make_periodic_box, make_integrator):
+    """A run that blows up ends in the FloatingPointError that the runner/CLI report as
+    'unstable' (exit 3), not in an arbitrary exception from inside the kernel.  (In an open box
+    an exploding lattice still ends in a MemoryError from the neighbour search: see the
+    report.)"""
     sysm = make_periodic_box(12, 12, nu=0.28)
     sysm.E[L.EVX] = 1e-2 * np.random.default_rng(0).normal(size=sysm.n)
     integ = make_integrator(sysm)

@@ -13,26 +13,36 @@ over it, so the driven rows follow u(t) exactly):
 
 1. optional press: u goes smoothly (1 - cos) from 0 to -``press`` and back to 0 in
    ``press_time`` (a small compressive excursion through the contact's elastic branch);
-2. pull: the velocity rises smoothly (1 - cos) from 0 to ``velocity`` over ``ramp_time``, then
-   stays constant until the interface has separated -- every inter-body pair open with a gap
-   beyond the adhesion range (or out of the neighbour list) -- and then for ``settle_time``.
+2. pull: the velocity rises smoothly (1 - cos) from 0 to ``velocity`` over ``ramp_time`` and
+   stays there; once the traction has fallen below half its peak (the interface has let go)
+   it rises smoothly to ``post_peak_speedup`` x ``velocity`` (pulls a long adhesion tail
+   through quickly; the work of separation does not depend on the path of the gap);
+3. the run ends ``settle_time`` after the interface has separated: every inter-body pair open
+   with a gap beyond the adhesion range (or dropped from the neighbour list).
+
+Quasi-static pulling: when the faces let go, the interface rows jump from v/2 to 0 and v, which
+sends waves of stress rho c_p v / 2 through the blocks; the default velocity
+0.005 sigma_peak / (rho c_p) keeps them at 0.25 % of the peak traction (0.05 m/s for a 460 MPa
+Dugdale law on steel).  ``mean_stress_iterations = 10`` in the recipe: the energy balance must
+close to much better than the adhesion work, and the elastic energy stored at the peak,
+sigma_0^2 L / (2 M) per area, is about 200 x sigma_0 delta for 460 MPa and 1 nm.
 
 Measured (from the simulated blocks, not from the adhesion law's bookkeeping):
 
-* interface traction = driven reaction f_y / (Lx h) (the upper block's inertia is small at the
-  pulling speeds used: quasi-static), and its peak;
+* interface traction = driven reaction f_y / (Lx h) while the faces are attached (after the
+  release the reaction is the upper block's ringing, not an interface force), and its peak;
 * interface opening = (mean y of the upper block's bottom row - mean y of the lower block's top
   row) - its initial value: the kinematic separation of the two faces;
 * work of separation per unit area, from the energy balance of the whole system:
-  ``(W_ext - K - U_el - D_damp - D_contact) / (Lx h)`` at the end, with W_ext the external work
-  on the driven rows, K and U_el the kinetic and elastic energy left in the blocks, D_damp the
-  dashpot/drag dissipation (0 when ``[run] damping`` and ``drag`` are 0) and D_contact the
-  elastic energy the core drops when a touching pair in tension opens (its overshoot above
-  the adhesion traction in one step).  The elastic energy the blocks store at the peak,
-  sigma_0^2 L / (2 M) per area (M the P-wave modulus, L the blocks' height), is released as
-  waves when the interface lets go; it remains in the blocks (K + U_el) or in D_damp, so it
-  cancels out of the balance.  ``adhesion_work`` of the core's energies is reported beside it
-  for comparison (``adhesion_work_J_m2``).
+  ``(W_ext - K - U_el - D_damp) / (Lx h)`` at the end, with W_ext the external work on the
+  driven rows, K and U_el the kinetic and elastic energy left in the blocks and D_damp the
+  dashpot/drag dissipation of the bulk (0 when ``[run] damping`` and ``drag`` are 0): the
+  energy that went into the interface.  The elastic energy the blocks store at the peak is
+  released as waves when the interface lets go; it remains in the blocks (K + U_el) or in
+  D_damp, so it cancels out.  The core's ``adhesion_work`` is reported beside it
+  (``adhesion_work_J_m2``), and the core's balance residual (``balance_residual_J_m2``): an
+  energy the interface consumed that the core did not book shows up in both the work of
+  separation and the residual.
 
 Pair kinematics: the inter-body pairs are inclined at 60 degrees to the interface, so a normal
 separation u of the faces opens each pair by u sqrt(3)/2, and the pair face area is
@@ -79,10 +89,14 @@ class PullOff(Scene):
         Parameter("rows", "1", "close-packed rows of each block (held/driven rows included)",
                   default=6, lo=2, hi=2000),
         Parameter("outer_rows", "1", "rows of each block held by the boundary", default=1, lo=1, hi=20),
-        Parameter("velocity", "m/s", "pulling speed of the driven rows", default=0.2,
-                  lo=0.0, lo_open=True),
+        Parameter("velocity", "m/s", "pulling speed of the driven rows (default: 0.005 "
+                  "sigma_peak / (rho c_p), see the docstring)", lo=0.0, lo_open=True),
         Parameter("ramp_time", "s", "smooth rise of the pulling speed (default: 10 P-wave transits "
                   "of the two blocks)", lo=0.0),
+        Parameter("post_peak_speedup", "1", "once the traction has fallen below half its peak (the "
+                  "interface has let go), the pulling speed rises smoothly to this multiple of "
+                  "velocity (a long adhesion tail, e.g. Lennard-Jones, is then pulled through fast; "
+                  "the work of separation does not depend on it)", default=20.0, lo=1.0),
         Parameter("press", "m", "depth of the optional compressive excursion before pulling",
                   default=0.0, lo=0.0),
         Parameter("press_time", "s", "duration of the press excursion (default: 20 transits)", lo=0.0,
@@ -143,7 +157,10 @@ class PullOff(Scene):
         tp, tr, _ = self._times()
         if t < tp:
             return -self.p["press"] * 0.5 * (1.0 - math.cos(2.0 * math.pi * t / tp))
-        return _smooth_ramp_disp(t - tp, tr, self.p["velocity"])
+        u = _smooth_ramp_disp(t - tp, tr, self.V)
+        if self.t_fast is not None:
+            u += _smooth_ramp_disp(t - self.t_fast, tr, self.V * (self.p["post_peak_speedup"] - 1.0))
+        return u
 
     def _umax(self, integ):
         if self.p.get("max_opening") is not None:
@@ -154,14 +171,20 @@ class PullOff(Scene):
         return 4.0 * s0 * self.H / m.p_wave_modulus(integ.sys.plane) + 4.0 * rng + 1e-3 * self.p["element_size"]
 
     def _adh_peak(self, integ):
+        """Largest traction of the adhesion law (sampled on 20001 openings over its range)."""
         law = integ.model.law("adhesion")
         pa = integ.model.params["adhesion"]
-        if law.name == "dugdale":
-            return float(pa[0])
-        if law.name == "lennard_jones":
-            return 16.0 * pa[0] / (9.0 * SQRT3 * pa[1])
-        hs = np.linspace(0.0, law.range(pa), 2001)
-        return float(max(law.functions["traction"].py_func(h, pa) for h in hs))
+        f = law.functions["traction"]
+        f = getattr(f, "py_func", f)
+        hs = np.linspace(0.0, law.range(pa), 20001)
+        return float(max(f(float(h), pa) for h in hs))
+
+    def velocity(self, integ):
+        v = self.p.get("velocity")
+        if v is None:
+            m = self.mat()
+            v = 0.005 * self._adh_peak(integ) / (m.density * m.p_wave_speed(integ.sys.plane))
+        return v
 
     def _law_w(self, integ):
         law = integ.model.law("adhesion")
@@ -171,7 +194,8 @@ class PullOff(Scene):
     def total_steps(self, integ):
         tp, tr, ts = self._times()
         umax = self._umax(integ)
-        t = tp + umax / self.p["velocity"] + 0.5 * tr + ts
+        self.V = self.velocity(integ)
+        t = tp + umax / self.V + 0.5 * tr + ts
         return int(math.ceil(t / integ.dt))
 
     def output_every(self, integ, nsteps):
@@ -193,6 +217,9 @@ class PullOff(Scene):
         if self._t_prev is not None and integ.t > self._t_prev:
             self._every = max(1, int(round((integ.t - self._t_prev) / integ.dt)))
         self._t_prev = integ.t
+        if self.t_fast is None and self.peak > 0.5 * self._peak_in \
+                and self.last_traction < 0.5 * self.peak:
+            self.t_fast = integ.t
         self._set_velocity(integ, self._every)
         if self.t_sep is None and self._separated(integ):
             self.t_sep = integ.t
@@ -214,6 +241,15 @@ class PullOff(Scene):
         sub, gap = s.PI[L.QSUB, m], s.PF[L.PGAP, m]
         return bool(((sub == L.OPEN) & (gap > rng)).all())
 
+    def state(self):
+        return {k: getattr(self, k) for k in ("t_sep", "t_fast", "peak", "last_traction")
+                if hasattr(self, k)}
+
+    def load_state(self, state, integ):
+        self.attach(integ)
+        for k, v in state.items():
+            setattr(self, k, None if v is None else float(v))
+
     # --- observation ------------------------------------------------------------------------
     def attach(self, integ):
         s = integ.sys
@@ -222,10 +258,14 @@ class PullOff(Scene):
         self.fix = np.where(s.EI[L.IGROUP] == 1)[0]
         self.face_lo = np.where(row == self.nr - 1)[0]
         self.face_up = np.where(row == self.nr)[0]
-        E = s.E
-        self.gap0 = E[L.EY, self.face_up].mean() - E[L.EY, self.face_lo].mean()
-        self.ydrv0 = E[L.EY, self.drv].mean()
+        X = s.scene.x                     # initial positions (also right after a resume)
+        self.gap0 = X[self.face_up, 1].mean() - X[self.face_lo, 1].mean()
+        self.ydrv0 = X[self.drv, 1].mean()
         self.t_sep = None
+        self.t_fast = None
+        self.peak = 0.0
+        self.last_traction = 0.0
+        self._peak_in = self._adh_peak(integ)
         self._t_prev = None
         if not hasattr(self, "_every"):
             self._every = 1
@@ -249,6 +289,9 @@ class PullOff(Scene):
             "interface_pairs_open": int((sub == L.OPEN).sum()),
             "separated": int(self.t_sep is not None),
         }
+        self.last_traction = row["traction_Pa"]
+        if self.t_sep is None:
+            self.peak = max(self.peak, row["traction_Pa"])
         en = integ.energies()
         row.update({f"energy_{k}_J": v for k, v in en.items()})
         return row
@@ -270,10 +313,11 @@ class PullOff(Scene):
         ipk = int(np.argmax(tr))
         out = {
             "interface_area_m2": A,
+            "pull_velocity_m_s": self.V,
             "peak_traction_Pa": float(a["traction_Pa"][ipk]),
             "peak_traction_opening_m": float(a["opening_m"][ipk]),
             "peak_traction_displacement_m": float(a["displacement_m"][ipk]),
-            "peak_compression_Pa": float(max(0.0, -a["traction_Pa"].min())),
+            "peak_compression_Pa": float(max(0.0, -a["traction_Pa"][att].min())),
             "adhesion_peak_traction_input_Pa": self._adh_peak(integ),
             "work_of_separation_J_m2": w_sep,
             "adhesion_work_J_m2": en["adhesion_work"] / A,
@@ -297,15 +341,20 @@ class PullOff(Scene):
         import matplotlib.pyplot as plt
         a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
         fig, ax = plt.subplots(2, 1, figsize=(6, 5))
-        ax[0].plot(a["displacement_m"] * 1e6, a["traction_Pa"] / 1e6)
+        att = a["separated"] == 0
+        ax[0].plot(a["displacement_m"][att] * 1e6, a["traction_Pa"][att] / 1e6, label="attached")
+        ax[0].plot(a["displacement_m"][~att] * 1e6, a["traction_Pa"][~att] / 1e6, lw=0.6,
+                   color="C7", label="separated (the blocks ring)")
         ax[0].set_xlabel("driven displacement [um]")
         ax[0].set_ylabel("traction [MPa]")
         ax[0].axhline(summary["adhesion_peak_traction_input_Pa"] / 1e6, color="gray", ls="--", lw=0.8)
-        ax[1].plot(a["opening_m"] * 1e9, a["traction_Pa"] / 1e6)
-        ax[1].set_xlabel("interface opening [nm]")
+        ax[0].legend(fontsize=7)
+        ax[1].plot(a["opening_m"][att] * 1e9, a["traction_Pa"][att] / 1e6)
+        ax[1].set_xlabel("interface opening while attached [nm]")
         ax[1].set_ylabel("traction [MPa]")
         ax[0].set_title(f"peak {summary['peak_traction_Pa'] / 1e6:.1f} MPa, work of separation "
-                        f"{summary['work_of_separation_J_m2']:.4g} J/m^2", fontsize=9)
+                        f"{summary['work_of_separation_J_m2']:.4g} J/m^2 (law adhesion work "
+                        f"{summary['adhesion_work_J_m2']:.4g})", fontsize=8)
         fig.tight_layout()
         p = Path(out_dir) / "pulloff.png"
         fig.savefig(p, dpi=110)

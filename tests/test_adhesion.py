@@ -1,0 +1,160 @@
+"""Adhesion laws in the ``pulloff`` scene: two flat steel blocks pulled apart at their interface.
+
+What is measured (plugins/mcaframe_plugins/pulloff.py): the peak interface traction (driven
+reaction / (Lx h) while the faces are attached) and the work of separation per unit area from
+the energy balance, W_ext - (K + U_el) - D_damp at the end, divided by Lx h -- the energy that
+went into the interface, independent of the adhesion law's own bookkeeping.
+
+Expected values, written out here:
+
+* peak traction: the law's peak pair traction.  The interface pairs are inclined at 60 degrees
+  (a close-packed row face), two per column, each of face area S = d h / sqrt(3); a pair with
+  normal traction sigma pushes the faces apart with S sigma sin 60 = sigma d h / 2, i.e. sigma
+  per projected area d h / 2: the interface traction equals the pair traction;
+* work of separation: a normal separation u of the faces opens each pair by u sin 60, so the
+  pairs leave the range delta at u = 2 delta / sqrt(3): the work per unit area of the lattice
+  interface is (2 / sqrt 3) w, w the law's work per unit pair area (Dugdale sigma_0 delta;
+  Lennard-Jones w).  The brief's target "sigma_0 delta" is therefore not what a close-packed
+  MCA interface gives; the tests compare with (2 / sqrt 3) w and check that factor.
+
+Where the tests choose parameters, they stay inside what the core resolves (see the xfail
+tests, which document two core defects with numbers):
+
+* Dugdale at delta = 1 nm is tested for the work of separation at sigma_0 = 0.2 MPa: the core
+  drops, unbooked, the elastic energy of the open pairs' halves when their traction falls to
+  zero (about 0.088 d sigma_0^2 / G per area: 5.8 J/m^2 at 460 MPa, d = 25 um, i.e. 11 x the
+  adhesion work at delta = 1 nm, 1.1 % of it at delta = 1 um);
+* Lennard-Jones is tested with a soft law (z0 = 50 nm, pair stiffness 16 w / z0^2 about the
+  lattice's 2 G / d) and a little damping: the core applies to an open pair the secant traction
+  of its last step, a force that lags the position by half a step and pumps energy into a stiff
+  adhesive spring (negative damping of order k dt / 2); stiffer laws blow up.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from mcaframe.recipe import load_recipe
+from mcaframe.runner import run_recipe
+
+ROOT = Path(__file__).resolve().parents[1]
+PULLOFF = ROOT / "recipes" / "pulloff.toml"
+BASE = ("run.parallel=false", "run.damping=0.0", "run.mean_stress_iterations=10",
+        'scene.element_size="25 um"', 'scene.thickness="25 um"', "scene.columns=8",
+        "scene.rows=6", "scene.outer_rows=1", 'material.youngs_modulus="206 GPa"',
+        "material.poisson_ratio=0.28", 'material.density="7800 kg/m^3"')
+LATTICE = 2.0 / math.sqrt(3.0)      # work of separation of a close-packed interface / w
+
+# steel, plane strain (independent of mcaframe): P-wave modulus lambda + 2 G
+_E, _NU = 206e9, 0.28
+M_PWAVE = _E * (1 - _NU) / ((1 + _NU) * (1 - 2 * _NU))
+DY = 0.5 * math.sqrt(3.0) * 25e-6
+
+SOFT_LJ = ('laws.adhesion={law="lennard_jones", work_of_adhesion=1.0, '
+           'equilibrium_gap="50 nm", cutoff="500 nm"}')
+
+
+@functools.lru_cache(maxsize=None)
+def pulloff(*overrides: str) -> dict:
+    """Run the pulloff recipe once per set of overrides (shared by the tests of this suite)."""
+    out = tempfile.mkdtemp(prefix="pulloff_")
+    return run_recipe(load_recipe(PULLOFF, list(BASE) + list(overrides)), out,
+                      progress=False, quiet=True)
+
+
+def dugdale(stress: str, rng: str, *extra: str) -> dict:
+    return pulloff('laws.adhesion={law="dugdale", stress="%s", range="%s"}' % (stress, rng), *extra)
+
+
+def lj_peak(w, z0, hc):
+    """Peak of the truncated 9-3 traction rescaled to the work w (law doc): the untruncated
+    peak 16 w / (9 sqrt 3 z0) times w / W(hc), W(hc) the untruncated work up to the cutoff."""
+    a = z0 / (z0 + hc)
+    W = 8.0 * w / 3.0 * (0.5 * (1 - a * a) - 0.125 * (1 - a ** 8))
+    return 16.0 * w / (9.0 * math.sqrt(3.0) * z0) * w / W
+
+
+# --- Dugdale ------------------------------------------------------------------------------------
+def test_dugdale_1um_peak_and_work_of_separation():
+    """sigma_0 = 460 MPa (0.5 sigma_b of rail steel), delta = 1 um, with a small compressive
+    excursion (press 0.1 um) before pulling."""
+    s = dugdale("460 MPa", "1 um", 'scene.press="0.1 um"')
+    assert s["status"] == "completed" and s["separated"]
+    A_w = 460e6 * 1e-6
+    assert s["peak_traction_Pa"] == pytest.approx(460e6, rel=0.02)
+    assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * A_w, rel=0.02)
+    # the lattice factor, not sigma_0 delta: 15.5 % above it, well outside 2 %
+    assert s["work_of_separation_J_m2"] / A_w == pytest.approx(LATTICE, rel=0.02)
+    assert abs(s["work_of_separation_J_m2"] / A_w - 1.0) > 0.1
+    # the core's adhesion bookkeeping agrees with the potential
+    assert s["adhesion_work_J_m2"] == pytest.approx(LATTICE * A_w, rel=1e-6)
+    # the press went through the contact's elastic branch: at most the uniaxial-strain bulk
+    # stress M u / H (H between the held and driven rows: 11 rows); the frictionless
+    # interface is a little softer than the bulk
+    bulk = M_PWAVE * 0.1e-6 / (11 * DY)
+    assert 0.8 * bulk < s["peak_compression_Pa"] < 1.02 * bulk
+
+
+def test_dugdale_1nm_peak_traction():
+    """delta = 1 nm: the interface lets go within a few steps once at sigma_0; the peak is still
+    quasi-static (the driven rows move at 0.005 sigma_0 / (rho c_p))."""
+    s = dugdale("460 MPa", "1 nm")
+    assert s["status"] == "completed" and s["separated"]
+    assert s["peak_traction_Pa"] == pytest.approx(460e6, rel=0.02)
+    assert s["adhesion_work_J_m2"] == pytest.approx(LATTICE * 460e6 * 1e-9, rel=1e-6)
+
+
+def test_dugdale_1nm_work_of_separation_weak_adhesion():
+    """delta = 1 nm at sigma_0 = 0.2 MPa, where the unbooked release loss (0.088 d sigma_0^2 / G
+    = 1e-6 J/m^2) is 0.5 % of the work: the energy balance gives the lattice work."""
+    s = dugdale("0.2 MPa", "1 nm")
+    assert s["separated"]
+    assert s["peak_traction_Pa"] == pytest.approx(0.2e6, rel=0.02)
+    assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * 0.2e6 * 1e-9, rel=0.02)
+
+
+@pytest.mark.xfail(strict=True, reason="core: the elastic energy of an open pair's halves at the "
+                   "Dugdale traction is dropped unbooked when the gap passes delta "
+                   "(kernel step 4, open branch): balance residual 5.8 J/m^2 = 6 % of W_ext")
+def test_dugdale_1nm_release_closes_the_energy_balance():
+    s = dugdale("460 MPa", "1 nm")
+    e = s["energy"]
+    assert abs(e["balance_residual"]) < 0.01 * e["external_work"]
+
+
+@pytest.mark.xfail(strict=True, reason="core/model: releasing a Dugdale pair destroys the elastic "
+                   "energy of its halves (~0.088 d sigma_0^2 / G per area), 11 x sigma_0 delta at "
+                   "460 MPa, 1 nm, d = 25 um: measured work of separation 6.4 J/m^2 vs 0.53")
+def test_dugdale_1nm_work_of_separation_strong_adhesion():
+    s = dugdale("460 MPa", "1 nm")
+    assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * 460e6 * 1e-9, rel=0.02)
+
+
+# --- Lennard-Jones ------------------------------------------------------------------------------
+def test_lennard_jones_work_of_separation():
+    """w = 1 J/m^2, z0 = 50 nm, cutoff 500 nm (a soft law: 16 w / z0^2 = 6.4e15 Pa/m, about the
+    lattice's 2 G / d), run damping 0.1 (the dashpot acts on bonded pairs, not on the open
+    interface pairs).  Work within 3 % of (2 / sqrt 3) w, peak traction within 2 % of the law's
+    peak."""
+    s = pulloff(SOFT_LJ, "run.damping=0.1")
+    assert s["status"] == "completed" and s["separated"]
+    assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * 1.0, rel=0.03)
+    assert s["peak_traction_Pa"] == pytest.approx(lj_peak(1.0, 50e-9, 500e-9), rel=0.02)
+    assert s["laws"]["adhesion"]["law"] == "lennard_jones"
+
+
+@pytest.mark.xfail(strict=True, reason="core: open pairs carry the secant traction of their last "
+                   "step (a half-step lag = negative damping k dt / 2): z0 = 10 nm rattles and the "
+                   "work of separation comes out negative; with the traction at the new gap "
+                   "(plain velocity Verlet) the same run gives 1.1542 J/m^2 (-0.04 %)")
+def test_lennard_jones_stiffer_law_is_stable():
+    """z0 = 10 nm: 16 w / z0^2 = 25 x the lattice stiffness, omega dt ~ 0.8, within the
+    stability of velocity Verlet; no damping."""
+    s = pulloff('laws.adhesion={law="lennard_jones", work_of_adhesion=1.0, '
+                'equilibrium_gap="10 nm", cutoff="100 nm"}')
+    assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * 1.0, rel=0.03)
+    assert s["peak_traction_Pa"] == pytest.approx(lj_peak(1.0, 10e-9, 100e-9), rel=0.05)
