@@ -5,8 +5,10 @@ composed laws).  Python runs here only between kernel calls (neighbour rebuilds,
 each kernel call advances many steps in compiled code.
 
 Time step: the undamped hexagonal MCA lattice with rotations is stable up to about
-``0.5 d / c_p`` (measured, see ``tests/test_stability.py``; ``c_p`` the plane-strain P-wave speed).
-The default is ``dt = 0.25 d / c_p``; an explicit ``dt`` above ``DT_LIMIT d / c_p`` is refused.
+``0.5 d / c_p`` (measured, see ``tests/test_stability.py``; ``c_p`` the plane-strain P-wave speed),
+and the uniform spin mode needs ``dt < d / (2 sqrt 2 c_s)`` (lower for nu < 0); a pair dashpot
+zeta lowers both by ``sqrt(1 + zeta^2) - zeta``.  The default is ``dt = 0.25 d / c_p``; a time
+step above the limit is refused.
 
 Damping (both optional, default off):
 
@@ -45,18 +47,27 @@ class Integrator:
         mat = system.scene.materials
         cp = max(m.p_wave_speed(system.plane) for m in mat)
         self.cp = cp
-        self.dt_crit = DT_LIMIT * system.d / cp
+        # stability: the P-wave limit of the hexagonal lattice, the uniform-spin mode
+        # (dt < d / (2 sqrt 2 c_s), lower than 0.5 d/c_p for nu < 0), and the pair dashpot
+        # (explicit viscous damping zeta shrinks the limit by sqrt(1 + zeta^2) - zeta)
+        cs = max(math.sqrt(m.G / m.density) for m in mat)
+        zeta = float(damping)
+        self.dt_crit = (min(DT_LIMIT * system.d / cp, system.d / (2.0 * math.sqrt(2.0) * cs))
+                        * (math.sqrt(1.0 + zeta * zeta) - zeta))
         if dt is None:
-            if not (0.0 < dt_factor <= DT_LIMIT):
-                raise UnstableTimeStep(f"time-step factor must be in (0, {DT_LIMIT}] of d/c_p",
+            lim = self.dt_crit * cp / system.d
+            if not (0.0 < dt_factor <= lim):
+                raise UnstableTimeStep(f"time-step factor above the stability limit {lim:.3f} d/c_p "
+                                       f"(damping {zeta:g}, nu as given)",
                                        file=source, key="run.dt_factor", value=dt_factor,
-                                       allowed=f"0 < dt_factor <= {DT_LIMIT}")
+                                       allowed=f"0 < dt_factor <= {lim:.3f}")
             dt = dt_factor * system.d / cp
         elif dt > self.dt_crit or dt <= 0.0:
             raise UnstableTimeStep(
                 f"time step {dt:.3e} s is above the stability limit {self.dt_crit:.3e} s "
                 f"(= {DT_LIMIT} d/c_p with d = {system.d:.3e} m, c_p = {cp:.1f} m/s)",
                 file=source, key=dt_key, value=dt, allowed=f"0 < dt <= {self.dt_crit:.3e} s")
+        self._check_adhesion_stiffness(system, model, dt, source)
         self.dt = float(dt)
         self.t = 0.0
         self.step = 0
@@ -81,6 +92,26 @@ class Integrator:
         self._el0 = 0.0
         if model.adhesion_range() > 0.0:
             system.rebuild()
+
+    @staticmethod
+    def _check_adhesion_stiffness(system, model, dt, source):
+        """A stiff attractive law (Lennard-Jones with a sub-nm equilibrium gap) is a spring of
+        stiffness S k (2/sqrt 3) between two elements; explicit integration needs
+        dt < 2 / omega, omega = sqrt(2 S k (2/sqrt 3) / m).  Refuse a time step above 80 % of that."""
+        law = model.law("adhesion")
+        if law is None or law.stiffness is None:
+            return
+        k = float(law.stiffness(model.params["adhesion"])) * 2.0 / math.sqrt(3.0) * system.face_area
+        m = float(system.E[L.EMASS].min())
+        if k <= 0:
+            return
+        lim = 1.6 / math.sqrt(2.0 * k / m)      # 80 % of the velocity-Verlet limit omega dt = 2
+        if dt > lim:
+            raise UnstableTimeStep(
+                f"the {law.name} adhesion law is too stiff for this time step: dt = {dt:.3e} s, "
+                f"stable below {lim:.3e} s for its traction slope {k / system.face_area:.3e} Pa/m",
+                file=source, key="laws.adhesion", value=law.name,
+                allowed="a smaller run.dt / run.dt_factor, or a larger equilibrium_gap")
 
     # ---------------------------------------------------------------------------------------
     def advance(self, nsteps: int) -> int:
@@ -249,12 +280,13 @@ class Integrator:
             "friction_dissipation": float(a[L.AFRIC]),
             "contact_dissipation": float(a[L.ACONT]),
             "damping_dissipation": float(a[L.ADAMP]),
+            "adhesion_release": float(a[L.AREL]),
             "internal_work": float(a[L.AWINT]),
             "external_work": float(a[L.AWEXT]) + ke_p - self.ke_presc0,
         }
         parts = (el - self._el0 + ke - self._ke0 + out["plastic_dissipation"] + out["fracture_energy"]
                  + out["adhesion_work"] + out["friction_dissipation"] + out["contact_dissipation"]
-                 + out["damping_dissipation"])
+                 + out["damping_dissipation"] + out["adhesion_release"])
         out["balance_residual"] = out["external_work"] - parts
         return out
 

@@ -32,14 +32,15 @@ import numba as nb
 import numpy as np
 
 from .layout import (
-    AADH, ACONT, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
+    AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
     BC_ROT, BC_X, BC_Y, EBCVX, EBCVY, EDSM, EDSMN, EEFREE, EEPS, EFX, EFY, EJ, EMASS, EMSC, EMZ,
     EOM, ERAD, ESEQ, ESM, ESXX, ESXY, ESYY, ESZZ, ETH, EVX, EVY, EX, EX0, EY, EY0, IBC, IBODY,
     IGROUP, IMAT, MA, MG, MK, MKM, MWP, MWZ, MZZ, NC, OPEN, PAREA, PDPHI, PDR, PEA, PEB, PFX, PFY,
-    PGAP, PMA, PMB, PNX, PNY, PRP, PSA, PSB, PTA, PTB, QI, QJ, QSTATE, QSUB, TOUCHING,
+    PGAP, PMA, PMB, PNX, PNY, PRP, PSA, PSB, PTA, PTB, PVN, PVT, QI, QJ, QSTATE, QSUB, TOUCHING,
 )
 
 BONDED, UNBONDED = 1, 2
+FACE = 2.0 / math.sqrt(3.0)   # face separation per pair opening across a close-packed face
 FIXED, DRIVEN = 1, 2
 
 # control vector (runtime scalars)
@@ -83,7 +84,7 @@ _CACHE: dict = {}
 
 
 def compose(plasticity=None, fracture=None, adhesion=None, friction=None,
-            many_body: bool = True, parallel: bool = False):
+            many_body: bool = True, parallel: bool = False, adhesion_secant: bool = False):
     """Return the specialised ``run_steps`` kernel for these law functions.
 
     Each argument is a dict of jitted functions from a :class:`~mcaframe.laws.Law` (or ``None``
@@ -91,8 +92,10 @@ def compose(plasticity=None, fracture=None, adhesion=None, friction=None,
 
     * plasticity: ``yield_stress(eps_p, p) -> sigma_y``, ``hardening(eps_p, p) -> d sigma_y/d eps_p``
     * fracture:   ``breaks(s_a, s_b, t_a, t_b, sm_i, sm_j, seq_i, seq_j, p) -> bool``
-    * adhesion:   ``traction(h, p) -> attractive stress at opening h >= 0``,
-                  ``potential(h, p) -> int_0^h traction``, and ``cutoff(p)`` (Python, config time)
+    * adhesion:   ``traction(u, p) -> attractive stress at face separation u >= 0``,
+                  ``potential(u, p) -> int_0^u traction``; ``adhesion_secant`` (the law's
+                  option ``secant``) applies the secant of the potential over a step (for
+                  piecewise-constant laws such as Dugdale)
     * friction:   ``limit(sigma, tau, p) -> largest |tau| allowed`` (sigma tension-positive)
     """
     key = (
@@ -100,21 +103,22 @@ def compose(plasticity=None, fracture=None, adhesion=None, friction=None,
         tuple(sorted((k, id(v)) for k, v in (fracture or {}).items())),
         tuple(sorted((k, id(v)) for k, v in (adhesion or {}).items())),
         tuple(sorted((k, id(v)) for k, v in (friction or {}).items())),
-        bool(many_body), bool(parallel),
+        bool(many_body), bool(parallel), bool(adhesion_secant),
     )
     if key in _CACHE:
         return _CACHE[key]
-    k = _build(plasticity, fracture, adhesion, friction, many_body, parallel)
+    k = _build(plasticity, fracture, adhesion, friction, many_body, parallel, adhesion_secant)
     _CACHE[key] = k
     return k
 
 
-def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
+def _build(plasticity, fracture, adhesion, friction, many_body, parallel, adhesion_secant=False):
     PLAST = plasticity is not None
     FRAC = fracture is not None
     ADH = adhesion is not None
     FRIC = friction is not None
     MANY = bool(many_body)
+    SECANT = bool(adhesion_secant)
     yield_fn = plasticity["yield_stress"] if PLAST else _noop_scalar
     hard_fn = plasticity["hardening"] if PLAST else _noop_scalar
     break_fn = fracture["breaks"] if FRAC else _noop_frac
@@ -247,6 +251,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
             e_cont = 0.0
             e_fric = 0.0
             e_adh = 0.0
+            e_rel = 0.0
             for p in loop(P):
                 st = PI[QSTATE, p]
                 i = PI[QI, p]
@@ -254,27 +259,51 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                 S = PF[PAREA, p]
                 dr = PF[PDR, p]
                 if st == UNBONDED and PI[QSUB, p] == OPEN:
-                    # opening branch: the pair holds the adhesion traction of its gap
+                    # opening branch: the pair holds the adhesion traction of its gap.  The law
+                    # sees the separation of a close-packed face, u = h * 2/sqrt(3) (the pairs
+                    # across such a face are inclined at 60 degrees), so that a face has the
+                    # law's range, peak traction and work per area.
                     h0 = PF[PGAP, p]
                     h1 = h0 + dr
                     PF[PGAP, p] = h1
+                    s_old_a = PF[PSA, p]
+                    s_old_b = PF[PSB, p]
+                    adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
+                    u0 = max(h0, 0.0) * FACE
+                    u1 = max(h1, 0.0) * FACE
+                    sig = 0.0
+                    if adh:
+                        # the law's own work, exact (also on re-contact: the energy returns)
+                        e_adh += S / FACE * (pot_fn(u1, ad_p) - pot_fn(u0, ad_p))
                     if h1 <= 0.0:
                         PI[QSUB, p] = TOUCHING        # re-contact: elastic branch from zero stress
                         PF[PGAP, p] = 0.0
-                        PF[PSA, p] = 0.0
-                        PF[PSB, p] = 0.0
-                    else:
-                        sig = 0.0
-                        if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl):
-                            # secant traction over the step: the work of adhesion is exact
-                            # whatever the step size (a 1 nm range is never skipped)
-                            if abs(h1 - h0) > 1e-6 * (abs(h0) + abs(h1)) + 1e-300:
-                                sig = (pot_fn(h1, ad_p) - pot_fn(max(h0, 0.0), ad_p)) / (h1 - max(h0, 0.0))
-                            else:
-                                sig = trac_fn(h1, ad_p)
-                        e_adh += S * sig * dr
-                        PF[PSA, p] = sig
-                        PF[PSB, p] = sig
+                    elif adh:
+                        if SECANT and abs(u1 - u0) > 1e-9 * (u0 + u1) + 1e-300:
+                            # piecewise-constant laws (Dugdale): the secant over the step, so
+                            # a step that jumps past the range still does the work sigma_0 delta
+                            sig = (pot_fn(u1, ad_p) - pot_fn(u0, ad_p)) / (u1 - u0)
+                        else:
+                            # smooth laws: the traction at the current gap (no lag, no
+                            # negative damping)
+                            sig = trac_fn(u1, ad_p)
+                    # the halves' stress changes with their strains frozen (massless half
+                    # springs): book the change of their elastic energy (release at the end
+                    # of the range), mean-stress term included
+                    Gi = MAT[EI[IMAT, i], MG]
+                    Gj = MAT[EI[IMAT, j], MG]
+                    ki = MAT[EI[IMAT, i], MA] / MAT[EI[IMAT, i], MWP] if MANY else 0.0
+                    kj = MAT[EI[IMAT, j], MA] / MAT[EI[IMAT, j], MWP] if MANY else 0.0
+                    smi = E[ESM, i]
+                    smj = E[ESM, j]
+                    smi2 = smi + MAT[EI[IMAT, i], MWP] * (sig - s_old_a)
+                    smj2 = smj + MAT[EI[IMAT, j], MWP] * (sig - s_old_b)
+                    e_rel += S * E[ERAD, i] / (4.0 * Gi) * (s_old_a * s_old_a - sig * sig
+                                                           - ki * (smi * smi - smi2 * smi2))
+                    e_rel += S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
+                                                           - kj * (smj * smj - smj2 * smj2))
+                    PF[PSA, p] = sig
+                    PF[PSB, p] = sig
                     PF[PTA, p] = 0.0
                     PF[PTB, p] = 0.0
                     continue
@@ -342,6 +371,7 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
             acc[ACONT] += e_cont
             acc[AFRIC] += e_fric
             acc[AADH] += e_adh
+            acc[AREL] += e_rel
             # ---- 5. element stress, mean stress, von Mises, plastic return ------------------
             e_plas = 0.0
             for i in loop(N):
@@ -535,7 +565,11 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel):
                     rate_t = dl / ((Ri + Rj) * dt)
                     sv = ctrl[C_PMOD] * tvisc * rate_n
                     tv = 2.0 * 0.5 * (Gi + Gj) * tvisc * rate_t
-                    e_damp += S * (sv * PF[PDR, p] + tv * dl)
+                    # trapezoidal, like the internal work: the force at the start of the step
+                    # (last step's dashpot) and at its end, over this step's motion
+                    e_damp += S * 0.5 * ((PF[PVN, p] + sv) * PF[PDR, p] + (PF[PVT, p] + tv) * dl)
+                    PF[PVN, p] = sv
+                    PF[PVT, p] = tv
                     sbar += sv
                     tbar += tv
                 tx = -ny

@@ -87,6 +87,7 @@ class Law:
     state: tuple[StateVar, ...] = ()
     options: dict[str, Any] = field(default_factory=dict)
     range: Callable | None = None       # adhesion only: p -> interaction range [m]
+    stiffness: Callable | None = None   # adhesion, optional: p -> max |d traction / d u| [Pa/m]
     version: str = "1"
 
     def __post_init__(self):

@@ -44,9 +44,10 @@ P_FIELDS = (
     "dr", "dphi",          # this step's length change and axis rotation (scratch)
     "area",                # contact area S_ij [m^2]
     "fx", "fy", "m_a", "m_b",  # this step's force on i and torques on i, j (scratch)
+    "visc_n", "visc_t",    # last step's dashpot stresses (for the trapezoidal dissipation)
 )
 PF = {n: k for k, n in enumerate(P_FIELDS)}
-(PSA, PSB, PTA, PTB, PEA, PEB, PRP, PNX, PNY, PGAP, PDR, PDPHI, PAREA, PFX, PFY, PMA, PMB) = range(len(P_FIELDS))
+(PSA, PSB, PTA, PTB, PEA, PEB, PRP, PNX, PNY, PGAP, PDR, PDPHI, PAREA, PFX, PFY, PMA, PMB, PVN, PVT) = range(len(P_FIELDS))
 
 PI_FIELDS = ("pi", "pj", "state", "sub")
 PIF = {n: k for k, n in enumerate(PI_FIELDS)}
@@ -66,10 +67,11 @@ ACC_FIELDS = (
     "work_external",      # work of the boundary on prescribed elements [J]
     "plastic_dissipation", "friction_dissipation", "adhesion_work", "fracture_energy",
     "contact_dissipation", "damping_dissipation",
+    "adhesion_release",   # elastic energy of open pairs' halves lost when their traction drops
     "rx_fixed", "ry_fixed", "rx_driven", "ry_driven",   # reactions (force the boundary applies) [N]
     "broken_bonds",
 )
 ACC = {n: k for k, n in enumerate(ACC_FIELDS)}
-(AWINT, AWEXT, APLAS, AFRIC, AADH, AFRAC, ACONT, ADAMP, ARXF, ARYF, ARXD, ARYD, ABROKEN) = range(len(ACC_FIELDS))
+(AWINT, AWEXT, APLAS, AFRIC, AADH, AFRAC, ACONT, ADAMP, AREL, ARXF, ARYF, ARXD, ARYD, ABROKEN) = range(len(ACC_FIELDS))
 
 NC = 6  # coordination number of the hexagonal close packing

@@ -72,6 +72,16 @@ def test_free_block_conserves_energy(make_block, make_integrator, nu, plane):
     check_conserved(e0, rel, el, integ)
 
 
+@pytest.mark.slow
+def test_no_drift_over_1e5_steps(make_block, make_integrator):
+    """Ten times longer than the default-suite runs: still bounded, still no drift."""
+    sysm = make_block(20, 20, nu=0.4)
+    smooth_velocity(sysm)
+    integ = make_integrator(sysm)
+    e0, rel, el = energy_history(integ, nsteps=100_000, every=1000)
+    check_conserved(e0, rel, el, integ)
+
+
 @pytest.mark.parametrize("nu", [0.28, 0.4])
 def test_periodic_box_conserves_energy(make_periodic_box, make_integrator, nu):
     """No surface at all (32 d x 32.9 d periodic box)."""
@@ -110,13 +120,10 @@ def test_damping_dissipation_is_accounted(make_periodic_box, make_integrator):
     assert abs(e["balance_residual"]) < 0.01 * lost
 
 
-@pytest.mark.xfail(strict=True, reason="kernel books the dashpot work as F_n . dx_n while the "
-                   "integrator does the trapezoid 1/2 (F_n-1 + F_n) . dx_n: over-booked by "
-                   "2 / (1 + cos(omega dt)) for a mode omega, +14 % for a rough field at dt = "
-                   "0.25 d/c_p (see the report)")
 def test_damping_dissipation_is_accounted_rough_field(make_periodic_box, make_integrator):
     """Same with every mode excited (random velocities): the high modes, damped first, are
-    those at omega dt ~ 0.8."""
+    those at omega dt ~ 0.8.  (Failed, +14 %, while the dashpot work was booked as F_n . dx_n
+    instead of the trapezoid the internal work uses.)"""
     sysm = make_periodic_box(20, 24)
     rng = np.random.default_rng(3)
     sysm.E[L.EVX] = rng.normal(size=sysm.n)
@@ -175,10 +182,11 @@ def test_driven_block_balance(make_block, make_integrator, damping):
     assert abs(e["balance_residual"]) < 5e-3 * e["external_work"]
 
 
+@pytest.mark.slow
 def test_parallel_kernel_matches_serial(make_block, make_integrator):
     """The prange kernel (2 threads) gives the serial kernel's state: every element and pair
     loop is independent, only the scalar accumulators (energies, reactions) are reductions
-    whose order may differ.  (Compiling the parallel kernel takes ~20 s.)"""
+    whose order may differ.  Slow: compiling the parallel kernel takes 20-60 s."""
     import numba
 
     states = []

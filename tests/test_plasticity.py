@@ -118,3 +118,17 @@ def test_power_law_yields_at_its_yield_stress():
               'reference_strain=0.01}', "scene.shear_strain=0.012")
     assert s["laws"]["plasticity"]["law"] == "power_law"
     assert s["shear_yield_stress_Pa"] == pytest.approx(500e6 / math.sqrt(3.0), rel=0.03)
+
+
+def test_simple_shear_hardening():
+    """d tau / d gamma_p = K_e / 3 = 400 MPa, with gamma_p from the interior kinematics
+    (du_x/dy of the interior rows minus tau / G) over 0.009 < gamma_p < 0.02.  The mean element
+    sigma_xy follows it to 2 %; the driven reaction to 5 % (it outgrows the element stress at
+    finite strain: the length-based pair strains of MCA build a mean tension in simple shear,
+    see plugins/mcaframe_plugins/shear.py).  The brief's gamma = dx_top / H includes the stiff
+    layers next to the non-rotating boundary rows and reads higher."""
+    s = shear()
+    assert s["hardening_fit_range"][1] - s["hardening_fit_range"][0] > 0.01
+    assert s["shear_hardening_element_Pa"] == pytest.approx(KE / 3.0, rel=0.02)
+    assert s["shear_hardening_Pa"] == pytest.approx(KE / 3.0, rel=0.05)
+    assert s["shear_hardening_boundary_Pa"] > s["shear_hardening_Pa"]

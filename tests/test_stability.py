@@ -106,11 +106,12 @@ def omega_max(make_periodic_box, make_integrator, nu, plane="strain", n=12):
         K[:, dof] = -F / q
     m = np.stack([E[L.EMASS], E[L.EMASS], E[L.EJ]], axis=1).ravel()
     A = K / np.sqrt(np.outer(m, m))
-    ev = np.linalg.eigvals(A)
-    # a conservative lattice: symmetric, positive semi-definite
+    # a conservative lattice: symmetric (to the finite-difference rounding), positive
+    # semi-definite
     assert np.abs(A - A.T).max() < 1e-6 * np.abs(A).max()
+    ev = np.linalg.eigvalsh(0.5 * (A + A.T))
     assert ev.real.min() > -1e-9 * np.abs(ev).max()
-    return math.sqrt(np.abs(ev).max()), integ.cp
+    return math.sqrt(ev.max()), integ.cp
 
 
 @pytest.mark.parametrize("nu,plane", [(-0.5, "strain"), (0.0, "strain"), (0.1, "strain"),
@@ -180,20 +181,26 @@ def test_dynamic_limit_brackets_the_linear_one(make_periodic_box, make_integrato
 # --------------------------------------------------------------------------------------------
 # known defects (see the test-suite report); strict: they turn into failures once fixed
 # --------------------------------------------------------------------------------------------
-@pytest.mark.xfail(strict=True, reason="DT_LIMIT = 0.5 d/c_p exceeds the spin-mode limit "
-                   "d/(2 sqrt2 c_s) for nu < 0 (0.433 d/c_p at nu = -0.5)")
 def test_every_accepted_dt_is_stable_negative_nu(make_periodic_box, make_integrator):
-    # nu = -0.5 is accepted by the recipe (poisson_ratio in (-1, 0.5)) and dt = DT_LIMIT d/c_p
-    # by the integrator
-    r = random_run(make_periodic_box, make_integrator, -0.5, DT_LIMIT, force_dt=False)
+    """nu = -0.5 is accepted by the recipe (poisson_ratio in (-1, 0.5)); the integrator's limit
+    includes the spin mode d/(2 sqrt2 c_s) (0.433 d/c_p here), and a run at that limit is
+    stable.  (Failed while the limit was 0.5 d/c_p for every nu.)"""
+    sysm = make_periodic_box(12, 12, nu=-0.5)
+    integ = make_integrator(sysm)
+    assert integ.dt_crit * integ.cp / D == pytest.approx(spin_limit(-0.5), rel=1e-9)
+    r = random_run(make_periodic_box, make_integrator, -0.5, 0.999 * spin_limit(-0.5), force_dt=False)
     assert r < 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="the pair dashpot at damping >= 0.5 (nu = 0.1) or 0.7 "
-                   "(nu = 0.28) is unstable at the default dt = 0.25 d/c_p, yet run.damping "
-                   "allows up to 1")
-def test_largest_allowed_damping_is_stable_at_default_dt(make_periodic_box, make_integrator):
-    r = random_run(make_periodic_box, make_integrator, 0.1, 0.25, nsteps=2000, damping=1.0,
+def test_largest_allowed_damping_is_refused_or_stable(make_periodic_box, make_integrator):
+    """A pair dashpot zeta = 1 lowers the limit by sqrt(2) - 1: the default dt = 0.25 d/c_p is
+    then refused with a clear error, and a run at an accepted dt stays stable.  (It used to be
+    accepted and blow up.)"""
+    with pytest.raises(UnstableTimeStep):
+        random_run(make_periodic_box, make_integrator, 0.1, 0.25, nsteps=10, damping=1.0,
+                   force_dt=False)
+    ok = 0.95 * min(DT_LIMIT, spin_limit(0.1)) * (math.sqrt(2.0) - 1.0)
+    r = random_run(make_periodic_box, make_integrator, 0.1, ok, nsteps=2000, damping=1.0,
                    force_dt=False)
     assert r < 1.0
 

@@ -3,9 +3,13 @@
 The core's contact rules: a touching unbonded pair responds elastically in compression, carries
 tension only up to the adhesion traction at zero opening, and then opens; an open pair carries the
 adhesion traction of its opening ``h`` (tracked incrementally from the pair length, so a 1 nm
-range is resolved on 25 um elements), applied as the secant of the adhesion potential over the
-step so that the work of separation is exact however large the step.  Open pairs carry no
-tangential force.  Touching pairs carry at most the friction limit in shear.
+range is resolved on 25 um elements).  Adhesion laws are written for the separation ``u`` of two
+flat faces; the core evaluates them at ``u = h 2/sqrt(3)``, the face separation of a close-packed
+face whose pairs are inclined at 60 degrees, so that such a face has exactly the law's range,
+peak traction and work per area.  Piecewise-constant laws (option ``secant``, Dugdale) are applied
+as the secant of the potential over the step, so that the work of separation is exact however
+large the step; smooth laws use the traction at the current gap.  Open pairs carry no tangential
+force.  Touching pairs carry at most the friction limit in shear.
 
 Which pairs feel adhesion: every unbonded pair -- the interface between bodies, crack faces,
 fragments -- unless ``[laws] adhesion_pairs = "interbody"`` restricts it to pairs of different
@@ -45,6 +49,7 @@ DUGDALE = Law(
     ),
     functions={"traction": dugdale_traction, "potential": dugdale_potential},
     state=(GAP,),
+    options={"secant": True},
     range=lambda p: float(p[1]),
 )
 
@@ -90,6 +95,7 @@ LENNARD_JONES = Law(
     functions={"traction": lj_traction, "potential": lj_potential},
     state=(GAP,),
     range=lambda p: float(p[2]),
+    stiffness=lambda p: 16.0 * p[0] / p[1] ** 2 / (8.0 / 3.0 * float(_lj_raw_pot(p[2], p[1]))),
 )
 
 
