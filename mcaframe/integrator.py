@@ -52,8 +52,11 @@ class Integrator:
         # (explicit viscous damping zeta shrinks the limit by sqrt(1 + zeta^2) - zeta)
         cs = max(math.sqrt(m.G / m.density) for m in mat)
         zeta = float(damping)
-        self.dt_crit = (min(DT_LIMIT * system.d / cp, system.d / (2.0 * math.sqrt(2.0) * cs))
-                        * (math.sqrt(1.0 + zeta * zeta) - zeta))
+        # the dashpot's damping ratio grows with frequency: zeta at omega ~ 2 c_p / d (P mode),
+        # 2 sqrt2 zeta c_s / c_p at the spin mode omega = 4 sqrt2 c_s / d
+        zs = 2.0 * math.sqrt(2.0) * zeta * cs / cp
+        self.dt_crit = min(DT_LIMIT * system.d / cp * (math.sqrt(1.0 + zeta * zeta) - zeta),
+                           system.d / (2.0 * math.sqrt(2.0) * cs) * (math.sqrt(1.0 + zs * zs) - zs))
         if dt is None:
             lim = self.dt_crit * cp / system.d
             if not (0.0 < dt_factor <= lim):

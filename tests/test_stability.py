@@ -199,7 +199,9 @@ def test_largest_allowed_damping_is_refused_or_stable(make_periodic_box, make_in
     with pytest.raises(UnstableTimeStep):
         random_run(make_periodic_box, make_integrator, 0.1, 0.25, nsteps=10, damping=1.0,
                    force_dt=False)
-    ok = 0.95 * min(DT_LIMIT, spin_limit(0.1)) * (math.sqrt(2.0) - 1.0)
+    sysm = make_periodic_box(12, 12, nu=0.1)
+    ok = 0.95 * make_integrator(sysm, damping=1.0, dt_factor=0.05).dt_crit \
+        * make_integrator(sysm).cp / D
     r = random_run(make_periodic_box, make_integrator, 0.1, ok, nsteps=2000, damping=1.0,
                    force_dt=False)
     assert r < 1.0
