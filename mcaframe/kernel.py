@@ -191,7 +191,13 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel, adhesi
                 ny = dy / r
                 ox = PF[PNX, p]
                 oy = PF[PNY, p]
-                PF[PDPHI, p] = math.atan2(ox * ny - oy * nx, ox * nx + oy * ny)
+                cr = ox * ny - oy * nx
+                dt_ = ox * nx + oy * ny
+                if dt_ > 0.9999:
+                    # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
+                    PF[PDPHI, p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
+                else:
+                    PF[PDPHI, p] = math.atan2(cr, dt_)
                 PF[PDR, p] = r - PF[PRP, p]
                 PF[PRP, p] = r
                 PF[PNX, p] = nx
