@@ -304,10 +304,11 @@ def _build(plasticity, fracture, adhesion, friction, many_body, parallel, adhesi
                     smj = E[ESM, j]
                     smi2 = smi + MAT[EI[IMAT, i], MWP] * (sig - s_old_a)
                     smj2 = smj + MAT[EI[IMAT, j], MWP] * (sig - s_old_b)
-                    e_rel += S * E[ERAD, i] / (4.0 * Gi) * (s_old_a * s_old_a - sig * sig
-                                                           - ki * (smi * smi - smi2 * smi2))
-                    e_rel += S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
-                                                           - kj * (smj * smj - smj2 * smj2))
+                    rel_a = S * E[ERAD, i] / (4.0 * Gi) * (s_old_a * s_old_a - sig * sig
+                                                          - ki * (smi * smi - smi2 * smi2))
+                    rel_b = S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
+                                                          - kj * (smj * smj - smj2 * smj2))
+                    e_rel += rel_a + rel_b
                     PF[PSA, p] = sig
                     PF[PSB, p] = sig
                     PF[PTA, p] = 0.0

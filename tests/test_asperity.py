@@ -118,3 +118,35 @@ def test_momentum_reaction_balance(low):
     ff = np.array([float(r["fixed_fx_N"]) for r in rows])
     peak = np.abs(fd).max()
     assert abs(fd.mean() + ff.mean()) < 0.05 * peak
+
+
+def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
+    """The main job runs on the parallel kernel with all five families on.  Over a short piece
+    of the pass the parallel state equals the serial one to 1e-12 relative (the kernels do the
+    same arithmetic per element and per pair; only the energy sums are reduced in another
+    order), and a parallel run resumed from a mid-run checkpoint matches the uninterrupted
+    parallel run to the same tolerance."""
+    from mcaframe.recorders.checkpoint import read_checkpoint
+    base = ['scene.sliding_distance="0.02 mm"', 'outputs.checkpoint="ck.h5"', 'run.output_every=100',
+            f"laws.adhesion.stress={0.5 * SIGMA_B!r}"]
+    out = {}
+    for name, extra in (("serial", ["run.parallel=false"]), ("parallel", ["run.parallel=true"])):
+        out[name] = tmp_path / name
+        run_recipe(load_recipe(RECIPE, base + extra), out[name], progress=False, quiet=True)
+    half = tmp_path / "resumed"
+    run_recipe(load_recipe(RECIPE, base[1:] + ["run.parallel=true", 'scene.sliding_distance="0.01 mm"']),
+               half, progress=False, quiet=True)
+    run_recipe(load_recipe(RECIPE, base + ["run.parallel=true"]), half, progress=False, quiet=True,
+               resume=half / "ck.h5")
+    a, ma = read_checkpoint(out["serial"] / "ck.h5")
+    for other in (out["parallel"], half):
+        b, mb = read_checkpoint(other / "ck.h5")
+        assert ma["integrator"]["step"] == mb["integrator"]["step"]
+        for grp in ("elements", "pairs"):
+            for k in a[grp]:
+                x, y = a[grp][k], b[grp][k]
+                scale = max(float(np.abs(x).max()), 1e-300)
+                assert np.abs(x - y).max() <= 1e-12 * scale, f"{other.name} {grp}/{k}"
+        for grp in ("element_ints", "pair_ints"):
+            for k in a[grp]:
+                np.testing.assert_array_equal(a[grp][k], b[grp][k])

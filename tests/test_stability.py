@@ -19,8 +19,9 @@ theta, its inertia J = m d^2 / 8 (disk of radius d/2), m = rho (sqrt 3 / 2) d^2 
 
 In units of d/c_p (plane strain) that is 0.5 sqrt((1 - nu) / (1 - 2 nu)): 0.53 at nu = 0.1,
 0.64 at 0.28, 0.87 at 0.4, exactly 0.5 at nu = 0 -- and *below* 0.5 for nu < 0 (0.433 at
-nu = -0.5).  Plane stress: 0.5 / sqrt(1 - nu).  ``Integrator.DT_LIMIT = 0.5`` is therefore safe
-for nu > 0 only (see the xfail test and the report).
+nu = -0.5).  Plane stress: 0.5 / sqrt(1 - nu).  A limit of 0.5 d/c_p alone is therefore safe for
+nu > 0 only; the integrator now takes the smaller of 0.5 d/c_p and the spin-mode limit, both
+lowered by the pair dashpot (tested below against dynamic runs).
 """
 from __future__ import annotations
 
@@ -138,7 +139,7 @@ def random_run(make_periodic_box, make_integrator, nu, factor, nsteps=5000, plan
     E[L.EVY] = 1e-2 * rng.normal(size=sysm.n)
     E[L.EOM] = 1e-2 * rng.normal(size=sysm.n) / (0.5 * D)
     if force_dt:
-        integ = make_integrator(sysm, damping=damping)
+        integ = make_integrator(sysm, damping=damping, dt_factor=0.01)
         integ.dt = factor * D / integ.cp           # bypass the refusal to probe beyond it
     else:
         integ = make_integrator(sysm, damping=damping, dt_factor=factor)
@@ -178,8 +179,22 @@ def test_dynamic_limit_brackets_the_linear_one(make_periodic_box, make_integrato
     assert random_run(make_periodic_box, make_integrator, nu, 1.05 * lim) == math.inf
 
 
+@pytest.mark.parametrize("nu,zeta", [(0.1, 0.2), (0.1, 0.5), (0.28, 0.7), (-0.5, 0.3)])
+def test_dashpot_limit_brackets_the_dynamics(make_periodic_box, make_integrator, nu, zeta):
+    """With the pair dashpot the accepted limit (Integrator.dt_crit) is the real one where the
+    spin mode binds: bounded at 0.97 of it, divergent at 1.1 (measured: divergent already at
+    1.03).  Where the P-mode term binds (nu = 0.4, zeta = 1) it is conservative."""
+    sysm = make_periodic_box(12, 12, nu=nu)
+    integ = make_integrator(sysm, damping=zeta, dt_factor=0.01)
+    lim = integ.dt_crit * integ.cp / D
+    assert random_run(make_periodic_box, make_integrator, nu, 0.97 * lim, nsteps=3000,
+                      damping=zeta) < 1.0
+    assert random_run(make_periodic_box, make_integrator, nu, 1.1 * lim, nsteps=3000,
+                      damping=zeta) == math.inf
+
+
 # --------------------------------------------------------------------------------------------
-# known defects (see the test-suite report); strict: they turn into failures once fixed
+# defects found by this suite (now fixed in the core): regression tests
 # --------------------------------------------------------------------------------------------
 def test_every_accepted_dt_is_stable_negative_nu(make_periodic_box, make_integrator):
     """nu = -0.5 is accepted by the recipe (poisson_ratio in (-1, 0.5)); the integrator's limit
