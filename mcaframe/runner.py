@@ -156,8 +156,9 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
         write_row(r)
 
     def record(it, event, row):
+        snap = it.snapshot(event=event, scalars=row)   # one copy of the state for all recorders
         for r in recs:
-            r.write(it.snapshot(event=event, scalars=row))
+            r.write(snap)
 
     def observe(it):
         row = scene.observe(it)
@@ -252,7 +253,7 @@ class Cadence:
     """When to write recording frames and checkpoints (``[outputs]`` keys).
 
     * ``every`` (steps) or ``every_time`` (simulated time): frames at that cadence, rounded to
-      whole load-curve rows (default: every row, about 300 a run);
+      whole load-curve rows (default: every 2nd row, about 150 a run);
     * ``on_break`` (default true): an extra frame when bonds break, at most one per
       ``break_min_steps`` (default 200) steps;
     * ``checkpoint_every`` (steps, default: a tenth of the run): HDF5 checkpoints at row
@@ -274,7 +275,8 @@ class Cadence:
         if ev is not None and (not isinstance(ev, int) or ev < 1):
             raise UserError("must be a whole number of steps >= 1", file=src, key="outputs.every",
                             value=ev, allowed="an integer >= 1")
-        self.every_rows = max(1, int(round((ev or every_rows_steps) / every_rows_steps)))
+        # default: a frame every 2nd load-curve row (about 150 a run): < 10 % of the run time
+        self.every_rows = max(1, int(round(ev / every_rows_steps))) if ev else 2
         self.on_break = bool(tab.get("on_break", True))
         self.break_min = int(tab.get("break_min_steps", 200))
         self.last_break = -10 ** 12

@@ -127,6 +127,11 @@ def linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(a), float(b)
 
 
+def columns(rows: list[dict]) -> dict[str, np.ndarray]:
+    """Load-curve rows (one dict per output row) as one array per column."""
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
 def row_height(d: float) -> float:
     return 0.5 * SQRT3 * d
 
@@ -135,4 +140,4 @@ def ceil_div(a: float, b: float) -> int:
     return int(math.ceil(a / b - 1e-9))
 
 
-__all__ = ["Scene", "linear_fit", "row_height", "L"]
+__all__ = ["Scene", "columns", "linear_fit", "row_height", "L"]

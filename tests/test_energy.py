@@ -182,11 +182,13 @@ def test_driven_block_balance(make_block, make_integrator, damping):
     assert abs(e["balance_residual"]) < 5e-3 * e["external_work"]
 
 
+@pytest.mark.slow
 def test_parallel_kernel_matches_serial(make_block, make_integrator):
     """The prange kernel (2 threads) gives the serial kernel's state: every element and pair
     loop is independent, only the scalar accumulators (energies, reactions) are reductions
     whose order may differ.  It also proves the parallel kernel compiles (run.parallel = true
-    is the recipes' default).  Compiling it takes 20-60 s on 2 cores."""
+    is the recipes' default).  Slow: compiling it takes 20-60 s on 2 cores (the default suite
+    has test_asperity's all-laws parallel test)."""
     import numba
 
     states = []

@@ -68,6 +68,20 @@ def test_dt_above_limit_is_refused(make_block, make_integrator, factor):
     assert ei.value.key == "run.dt"
 
 
+@pytest.mark.xfail(strict=True, reason="integrator.py: the refusal of an explicit run.dt always "
+                   "says '(= 0.5 d/c_p ...)', also when the limit is the spin mode or the dashpot "
+                   "one (0.433 d/c_p at nu = -0.5)")
+@pytest.mark.parametrize("nu,damping", [(-0.5, 0.0), (0.28, 0.7)])
+def test_refusal_message_states_the_limit_it_applies(make_block, make_integrator, nu, damping):
+    import re
+    integ = make_integrator(make_block(8, 8, nu=nu), damping=damping, dt_factor=0.01)
+    with pytest.raises(UnstableTimeStep) as ei:
+        make_integrator(make_block(8, 8, nu=nu), damping=damping, dt=1.01 * integ.dt_crit)
+    m = re.search(r"= ([0-9.]+) d/c_p", str(ei.value))
+    assert m, str(ei.value)
+    assert float(m.group(1)) * D / integ.cp == pytest.approx(integ.dt_crit, rel=2e-3)
+
+
 @pytest.mark.parametrize("dt", [0.0, -1e-9])
 def test_non_positive_dt_is_refused(make_block, make_integrator, dt):
     with pytest.raises(UnstableTimeStep):

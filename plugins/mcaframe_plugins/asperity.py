@@ -42,7 +42,7 @@ from mcaframe.analysis.regime import classify_regime
 from mcaframe.analysis.wear import analyze_wear
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, Trapezoid, cell_area, hex_points
-from mcaframe.scenes import Scene
+from mcaframe.scenes import columns, Scene
 
 
 class AsperityContact(Scene):
@@ -256,7 +256,7 @@ class AsperityContact(Scene):
             p = Path(out_dir) / "structure.png"
             plot_evolution(frames, p, labels)
             out.append(str(p))
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         fig, ax = plt.subplots(2, 1, figsize=(6.5, 5), sharex=True)
         ax[0].plot(a["sliding_m"] * 1e3, a["friction_force_N"], label="tangential (friction)")
         ax[0].plot(a["sliding_m"] * 1e3, a["normal_force_N"], label="normal")

@@ -13,7 +13,9 @@ from mcaframe.hookspecs import hookimpl
 from mcaframe.laws import Law
 
 MANY_BODY = Law(
-    family="elasticity", name="many_body", doc=__doc__,
+    family="elasticity", name="many_body",
+    doc="""Many-body pair law (seed eq. 4): sigma_ij = 2 G eps_ij + (1 - 2G/(3K)) sigma_mean,
+    tau_ij = G gamma_ij (engineering gamma), incremental; isotropic Hooke's law for any nu.""",
     options={"many_body": True},
 )
 PAIR = Law(

@@ -64,7 +64,7 @@ import numpy as np
 from mcaframe import layout as L
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, hex_points
-from mcaframe.scenes import Scene
+from mcaframe.scenes import columns, Scene
 
 UNBONDED = 2
 
@@ -297,7 +297,7 @@ class PullOff(Scene):
         return row
 
     def summarize(self, integ, rows):
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         A = self.area
         en = integ.energies()
         left = en["kinetic"] + en["elastic"]
@@ -339,7 +339,7 @@ class PullOff(Scene):
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         fig, ax = plt.subplots(2, 1, figsize=(6, 5))
         att = a["separated"] == 0
         ax[0].plot(a["displacement_m"][att] * 1e6, a["traction_Pa"][att] / 1e6, label="attached")

@@ -46,7 +46,7 @@ from mcaframe import layout as L
 from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, hex_points
-from mcaframe.scenes import Scene, linear_fit
+from mcaframe.scenes import columns, Scene, linear_fit
 
 OFFSET = SQRT3 * 5e-4
 
@@ -178,7 +178,7 @@ class SimpleShear(Scene):
         return row
 
     def summarize(self, integ, rows):
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         g, gi, tau = a["shear_strain"], a["shear_strain_interior"], a["shear_stress_Pa"]
         sel = a["time_s"] > 1.2 * self.ramp
         cap = self._fit_cap()
@@ -224,7 +224,7 @@ class SimpleShear(Scene):
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         fig, ax = plt.subplots(figsize=(6, 4.2))
         ax.plot(a["shear_strain"] * 100, a["shear_stress_Pa"] / 1e6, label="tau (driven reaction)")
         ax.plot(a["shear_strain"] * 100, a["element_sxy_Pa"] / 1e6, ":", label="mean element sigma_xy")

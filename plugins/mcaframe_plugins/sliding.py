@@ -48,7 +48,7 @@ from mcaframe import layout as L
 from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, hex_points
-from mcaframe.scenes import Scene
+from mcaframe.scenes import columns, Scene
 
 from .pulloff import _smooth_ramp_disp
 
@@ -207,7 +207,7 @@ class Sliding(Scene):
         return row
 
     def summarize(self, integ, rows):
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         s0 = a["sliding_m"]
         steady = s0 >= (1.0 - self.p["steady_fraction"]) * self.dist
         if steady.sum() < 3:
@@ -236,7 +236,7 @@ class Sliding(Scene):
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
         ax[0].plot(a["time_s"] * 1e6, a["tangential_force_N"], label="T (tangential)")
         ax[0].plot(a["time_s"] * 1e6, a["normal_force_N"], label="N (normal)")

@@ -45,7 +45,7 @@ import numpy as np
 from mcaframe.laws import Parameter
 from mcaframe.lattice import Rectangle, SQRT3
 from mcaframe import layout as L
-from mcaframe.scenes import Scene, linear_fit
+from mcaframe.scenes import columns, Scene, linear_fit
 
 
 class Tension(Scene):
@@ -215,7 +215,7 @@ class Tension(Scene):
         return row
 
     def summarize(self, integ, rows):
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         t = a["time_s"]
         sel = t > 1.5 * self.ramp
         cap = self._fit_cap()
@@ -245,7 +245,7 @@ class Tension(Scene):
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        a = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        a = columns(rows)
         fig, ax = plt.subplots(figsize=(6, 4.2))
         ax.plot(a["strain_yy"] * 100, a["stress_yy_Pa"] / 1e6, label="axial stress (grip reaction)")
         ax.plot(a["strain_yy"] * 100, a["von_mises_Pa"] / 1e6, label="von Mises stress (specimen)")
