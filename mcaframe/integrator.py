@@ -68,7 +68,8 @@ class Integrator:
         elif dt > self.dt_crit or dt <= 0.0:
             raise UnstableTimeStep(
                 f"time step {dt:.3e} s is above the stability limit {self.dt_crit:.3e} s "
-                f"(= {DT_LIMIT} d/c_p with d = {system.d:.3e} m, c_p = {cp:.1f} m/s)",
+                f"(= {self.dt_crit * cp / system.d:.3f} d/c_p with d = {system.d:.3e} m, "
+                f"c_p = {cp:.1f} m/s, damping {zeta:g})",
                 file=source, key=dt_key, value=dt, allowed=f"0 < dt <= {self.dt_crit:.3e} s")
         self._check_adhesion_stiffness(system, model, dt, source)
         self.dt = float(dt)

@@ -183,6 +183,13 @@ class System:
         E, PF, PI = self.E, self.PF, self.PI
         rc = self.search_radius()
         n = self.n
+        if not (np.isfinite(E[L.EX]).all() and np.isfinite(E[L.EY]).all()):
+            raise FloatingPointError("element positions became non-finite")
+        ext = max(np.ptp(E[L.EX]), np.ptp(E[L.EY]))
+        ext0 = max(np.ptp(self.scene.x[:, 0]), np.ptp(self.scene.x[:, 1]), self.d)
+        if ext > 1000.0 * ext0:
+            raise FloatingPointError(f"the system blew up: it spans {ext:.3e} m, "
+                                     f"{ext / ext0:.0f} x its initial size")
         ci, cj, cr = find_pairs(E[L.EX].copy(), E[L.EY].copy(), rc, *self.box)
         old_key = PI[L.QI].astype(np.int64) * n + PI[L.QJ]
         new_key = ci.astype(np.int64) * n + cj

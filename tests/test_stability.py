@@ -68,9 +68,7 @@ def test_dt_above_limit_is_refused(make_block, make_integrator, factor):
     assert ei.value.key == "run.dt"
 
 
-@pytest.mark.xfail(strict=True, reason="integrator.py: the refusal of an explicit run.dt always "
-                   "says '(= 0.5 d/c_p ...)', also when the limit is the spin mode or the dashpot "
-                   "one (0.433 d/c_p at nu = -0.5)")
+# (was a strict xfail until the fix: @pytest.mark.xfail(strict=True, reason=integrator.py: the refusal of an explicit run.dt always  says '(= 0.5 d/c_p ...)', also when the limit is the s...)
 @pytest.mark.parametrize("nu,damping", [(-0.5, 0.0), (0.28, 0.7)])
 def test_refusal_message_states_the_limit_it_applies(make_block, make_integrator, nu, damping):
     import re

@@ -123,10 +123,7 @@ def test_cli_end_to_end(tmp_path):
     assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.xfail(strict=True, reason="tension.py update_loading: with plasticity none the "
-                   "elastic fit cap is 0, so the rate is raised to plastic_strain_rate from the "
-                   "first row: the recipe's own 'elastic only' overrides give E 2 % low from "
-                   "7-8 fit points")
+# (was a strict xfail until the fix: @pytest.mark.xfail(strict=True, reason=tension.py update_loading: with plasticity none the  elastic fit cap is 0, so the rate is raised to plastic_str...)
 def test_recipe_elastic_only_hint(tmp_path):
     """The overrides that recipes/uniaxial_tension.toml documents for an elastic-only run."""
     recipe = load_recipe(RECIPE, ["run.parallel=false", 'laws.plasticity.law="none"',

@@ -138,7 +138,9 @@ class Tension(Scene):
         r2 = self.p.get("plastic_strain_rate")
         if not hasattr(self, "last_strain"):
             return
-        cap = self._fit_cap() or 0.0
+        cap = self._fit_cap()
+        if cap is None:               # no plastic range: the whole run is the elastic fit
+            cap = self.p["strain"]
         if r2 and self.last_strain > 1.2 * cap:
             E = integ.sys.E
             drv = E[L.EBCVX] != 0.0
