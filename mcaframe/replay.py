@@ -920,19 +920,9 @@ def _replay_entry(args: argparse.Namespace) -> int:
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry (``python -m mcaframe.replay replay FILE``) for use before the main CLI
-    exists; prints a UserError as one line and returns 2."""
-    import sys
-
-    ap = argparse.ArgumentParser(prog="mcaframe")
-    sub = ap.add_subparsers(dest="command", required=True)
-    add_commands(sub)
-    args = ap.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    """``python -m mcaframe.replay replay FILE``: the same as the ``mcaframe`` command line."""
+    from .cli import main as cli_main
+    return cli_main(argv)
 
 
 if __name__ == "__main__":
