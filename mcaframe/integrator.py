@@ -93,7 +93,6 @@ class Integrator:
         self.on_break: Callable[["Integrator"], None] | None = None
         self.ke_presc0 = self._ke(prescribed=True)
         self._ke0 = self._ke()
-        self._el0 = 0.0
         if model.adhesion_range() > 0.0:
             system.rebuild()
 
@@ -161,7 +160,7 @@ class Integrator:
             "law_params": {f: np.asarray(v).copy() for f, v in self.model.params.items()},
         }
         meta = {"step": int(self.step), "dt": self.dt, "ke_presc0": self.ke_presc0,
-                "ke0": self._ke0, "el0": self._el0, "n": s.n,
+                "ke0": self._ke0, "n": s.n,
                 "acc_fields": list(L.ACC_FIELDS), "laws": self.model.describe()}
         return groups, meta
 
@@ -189,7 +188,7 @@ class Integrator:
         self.dt = float(meta["dt"])
         self.step = int(meta["step"])
         self.t = self.step * self.dt
-        self.ke_presc0, self._ke0, self._el0 = meta["ke_presc0"], meta["ke0"], meta["el0"]
+        self.ke_presc0, self._ke0 = meta["ke_presc0"], meta["ke0"]
 
     def _moved(self) -> bool:
         E = self.sys.E
@@ -257,19 +256,6 @@ class Integrator:
         corr = (-(A / wp) * sm ** 2 + (wz / wp) * szz ** 2) if many else 0.0
         return float((E[L.ERAD] * s.face_area / (4.0 * G) * (q + corr)).sum())
 
-    def elastic_energy_tensor(self) -> float:
-        """Sum over elements of Omega h [ s:s / (4G) + sigma_m^2 / (2K) ] from the element average
-        stress (seed eq. 3).  Equals :meth:`elastic_energy` in the bulk; lower at free surfaces,
-        where the element tensor misses the absent neighbours."""
-        E, EI, MAT = self.sys.E, self.sys.EI, self.sys.MAT
-        mat = EI[L.IMAT]
-        G, K = MAT[mat, L.MG], MAT[mat, L.MK]
-        sxx, syy, sxy, szz = E[L.ESXX], E[L.ESYY], E[L.ESXY], E[L.ESZZ]
-        m3 = (sxx + syy + szz) / 3.0
-        ss = (sxx - m3) ** 2 + (syy - m3) ** 2 + (szz - m3) ** 2 + 2.0 * sxy ** 2
-        vol = E[L.EMASS] / MAT[mat, L.MRHO]
-        return float((vol * (ss / (4.0 * G) + m3 ** 2 / (2.0 * K))).sum())
-
     def energies(self) -> dict[str, float]:
         a = self.acc
         ke = self._ke()
@@ -288,7 +274,7 @@ class Integrator:
             "internal_work": float(a[L.AWINT]),
             "external_work": float(a[L.AWEXT]) + ke_p - self.ke_presc0,
         }
-        parts = (el - self._el0 + ke - self._ke0 + out["plastic_dissipation"] + out["fracture_energy"]
+        parts = (el + ke - self._ke0 + out["plastic_dissipation"] + out["fracture_energy"]
                  + out["adhesion_work"] + out["friction_dissipation"] + out["contact_dissipation"]
                  + out["damping_dissipation"] + out["adhesion_release"])
         out["balance_residual"] = out["external_work"] - parts

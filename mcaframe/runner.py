@@ -134,8 +134,7 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
     t_c = integ.compile()
     if not quiet and t_c > 1.0:
         print(f"  compiled the kernel for these laws in {t_c:.1f} s", file=sys.stderr)
-    cad = Cadence(recipe, integ, every)
-    cad.bind(out, nsteps)
+    cad = Cadence(recipe, integ, every, out, nsteps)
     recs = open_recorders(recipe, out, integ, append=resume is not None)
     csv_path = out / "load_curve.csv"
     fcsv = open(csv_path, "w", newline="", encoding="utf-8")
@@ -260,7 +259,7 @@ class Cadence:
       boundaries, plus one at the end.
     """
 
-    def __init__(self, recipe: Recipe, integ, every_rows_steps: int):
+    def __init__(self, recipe: Recipe, integ, every_rows_steps: int, out: Path, nsteps: int):
         tab = recipe.section("outputs")
         self.row = every_rows_steps
         src = recipe.source
@@ -283,19 +282,13 @@ class Cadence:
         self.nrow = 0
         ck = tab.get("checkpoint")
         self.checkpoint_path = None
+        self.ck_row = None
         if ck is not None:
             if not isinstance(ck, str) or not ck:
                 raise UserError("must be a file name", file=src, key="outputs.checkpoint", value=ck,
                                 allowed="a path relative to --out, e.g. 'checkpoint.h5'")
-        self._ck_name = ck
-        ce = tab.get("checkpoint_every")
-        self.ck_every = ce
-        self.ck_row = None
-
-    def bind(self, out: Path, nsteps: int):
-        if self._ck_name is not None:
-            self.checkpoint_path = out / self._ck_name
-            steps = self.ck_every or max(self.row, nsteps // 10)
+            self.checkpoint_path = out / ck
+            steps = tab.get("checkpoint_every") or max(self.row, nsteps // 10)
             self.ck_row = max(1, int(round(steps / self.row)))
 
     def frame_due(self, integ) -> bool:

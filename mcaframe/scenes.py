@@ -7,7 +7,6 @@ row per output interval and turns the rows into the results of ``summary.json``.
 """
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -15,7 +14,6 @@ import numpy as np
 from . import layout as L
 from .errors import UserError
 from .laws import Parameter
-from .lattice import SQRT3, Shape, hex_points
 from .system import Material, SceneData
 
 ELEMENT_SIZE = Parameter("element_size", "m", "element diameter d", default=25e-6, lo=0.0, lo_open=True)
@@ -116,8 +114,6 @@ def _law_names(fam):
     return laws(fam).keys()
 
 
-def rows_on_lattice(shape: Shape, d: float, origin=(0.0, 0.0), period_x: float = 0.0) -> np.ndarray:
-    return hex_points(shape, d, origin, period_x)
 
 
 def linear_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -132,12 +128,8 @@ def columns(rows: list[dict]) -> dict[str, np.ndarray]:
     return {k: np.array([r[k] for r in rows]) for k in rows[0]}
 
 
-def row_height(d: float) -> float:
-    return 0.5 * SQRT3 * d
 
 
-def ceil_div(a: float, b: float) -> int:
-    return int(math.ceil(a / b - 1e-9))
 
 
-__all__ = ["Scene", "columns", "linear_fit", "row_height", "L"]
+__all__ = ["Scene", "columns", "linear_fit"]

@@ -221,8 +221,5 @@ class System:
         E[L.EX0], E[L.EY0] = E[L.EX], E[L.EY]
 
     # ---------------------------------------------------------------------------------------
-    def field(self, name: str) -> np.ndarray:
-        return self.E[L.EF[name]]
-
     def n_bonded(self) -> int:
         return int((self.PI[L.QSTATE] == 1).sum())

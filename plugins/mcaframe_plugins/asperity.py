@@ -115,7 +115,7 @@ class AsperityContact(Scene):
         sd.bcv[sd.group == 2, 0] = V
         # asperity masks (elements above the lower root / below the upper root)
         asp_mask = np.zeros(sd.x.shape[0], bool)
-        asp_mask[:len(pts0)] = pts0[:, 1] > y_root0_plus(y_root, dy)
+        asp_mask[:len(pts0)] = pts0[:, 1] > y_root + 0.5 * dy
         asp_mask[len(pts0):] = pts1[:, 1] < y_root1 - 0.5 * dy
         self.asp_mask = asp_mask
         self.geom = {"period_m": Lx, "base_width_m": base, "top_width_m": top, "height_m": D,
@@ -276,6 +276,3 @@ class AsperityContact(Scene):
         out.append(str(p))
         return out
 
-
-def y_root0_plus(y_root, dy):
-    return y_root + 0.5 * dy
