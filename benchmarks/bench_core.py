@@ -13,8 +13,8 @@ the recipes, 2 mean-stress sweeps; no neighbour rebuild happens during the timin
   cheapest kernel with the same memory traffic pattern; the ratio MCA / bare says how much the
   MCA physics costs on top of the lattice bookkeeping;
 * first-call compile time of a kernel vs the second call (in-process cache of
-  ``kernel.compose``), and, in fresh processes, the time to the first step (is there an on-disk
-  cache?);
+  ``kernel.compose``), and, in fresh processes, the time to the first step with a cold and with
+  a warm on-disk kernel cache (``MCAFRAME_CACHE_DIR``, set to a new temporary folder per run);
 * the cost of a law family switched on but never active (plasticity: ``wilkins`` with
   sigma_y = 1e15 Pa; fracture: ``von_mises`` with sigma_b = 1e15 Pa) against ``none``.
 
@@ -30,6 +30,7 @@ import pathlib
 import statistics
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 
@@ -208,9 +209,10 @@ FRESH = textwrap.dedent("""
 """)
 
 
-def fresh_process_first_step(parallel: bool):
+def fresh_process_first_step(parallel: bool, cache_dir: str):
+    """(import s, first-step s) of a fresh process with the kernel cache folder ``cache_dir``."""
     code = FRESH.format(root=str(_ROOT), plugins=str(_ROOT / "plugins"), parallel=parallel)
-    env = dict(os.environ, PYTHONPATH=str(_ROOT / "benchmarks"))
+    env = dict(os.environ, PYTHONPATH=str(_ROOT / "benchmarks"), MCAFRAME_CACHE_DIR=cache_dir)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          timeout=600)
     if out.returncode != 0:
@@ -230,6 +232,9 @@ def main(argv=None):
     ap.add_argument("--no-compile", action="store_true", help="skip all compile-time measurements")
     ap.add_argument("--kernels", default="ser,par", help="ser, par or both (ser,par)")
     args = ap.parse_args(argv)
+    # a fresh kernel cache folder: the in-process compile times below are real compiles, and
+    # the fresh processes then show a cold and a warm disk cache side by side
+    os.environ["MCAFRAME_CACHE_DIR"] = tempfile.mkdtemp(prefix="mcaframe-bench-cache-")
     rounds = args.rounds or (3 if args.quick else 5)
     target = 0.4 if args.quick else 1.0
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -255,7 +260,8 @@ def main(argv=None):
         bare_comp[par] = time.perf_counter() - t
     if not (args.no_fresh or args.no_compile):
         for par in pars:
-            fresh[par] = [fresh_process_first_step(par) for _ in range(2)]
+            fresh[par] = [fresh_process_first_step(par, tempfile.mkdtemp(prefix="mcaframe-cold-")),
+                          fresh_process_first_step(par, os.environ["MCAFRAME_CACHE_DIR"])]
 
     # ---- throughput ---------------------------------------------------------------------------
     variants = {}
@@ -322,7 +328,8 @@ def main(argv=None):
             print(f"  {'parallel' if par else 'serial':>8} {name:>9}: {f:7.2f} / {s:.4f}")
         print(f"  {'parallel' if par else 'serial':>8} {'bare':>9}: {bare_comp[par]:7.2f}")
     if fresh:
-        print("fresh process: import [s], first step incl. compile [s] (two processes in a row)")
+        print("fresh process: import [s] / first step [s]; cold disk cache (compiles), then warm "
+              "disk cache (loads the kernel compiled above)")
         for par, runs in fresh.items():
             print(f"  {'parallel' if par else 'serial':>8}: " +
                   ", ".join(f"{a:.2f} / {b:.2f}" for a, b in runs))

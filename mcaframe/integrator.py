@@ -75,7 +75,10 @@ class Integrator:
         self.dt = float(dt)
         self.t = 0.0
         self.step = 0
-        self.kernel = model.kernel(parallel=parallel)
+        # one material and one element size: the kernel's constant-coefficient path
+        self.uniform = bool(system.n > 0 and np.all(system.EI[L.IMAT] == 0)
+                            and np.all(system.E[L.ERAD] == system.E[L.ERAD, 0]))
+        self.kernel = model.kernel(parallel=parallel, uniform=self.uniform)
         system.adh_range = model.adhesion_range()
         system.skin = max(system.skin, 0.1 * system.d)
         ctrl = np.zeros(N_CTRL)

@@ -31,14 +31,15 @@ class Model:
         law = self.laws.get(family)
         return None if law is None else law.functions
 
-    def kernel(self, parallel: bool = False):
+    def kernel(self, parallel: bool = False, uniform: bool = False):
         el = self.laws.get("elasticity")
         many = True if el is None else bool(el.options.get("many_body", True))
         adh = self.laws.get("adhesion")
         return _kernel.compose(self.functions("plasticity"), self.functions("fracture"),
                                self.functions("adhesion"), self.functions("friction"),
                                many_body=many, parallel=parallel,
-                               adhesion_secant=bool(adh is not None and adh.options.get("secant")))
+                               adhesion_secant=bool(adh is not None and adh.options.get("secant")),
+                               uniform=uniform)
 
     def param_arrays(self):
         return tuple(self.params.get(f, _EMPTY) for f in ("plasticity", "fracture", "adhesion", "friction"))

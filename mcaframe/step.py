@@ -1,0 +1,716 @@
+"""The MCA time step, as the source that :func:`mcaframe.kernel.compose` specialises.
+
+``run_steps`` advances the state by up to ``nsteps`` time steps.  The families that are off
+(``law = "none"``) are compile-time ``False`` here and their branches are removed; law
+*parameters* are runtime arrays.
+
+One time step (seed eqs. 1-6; ``shared/reference/mca_formalism.md`` sections 2-8):
+
+1. half kick, drift (velocity Verlet for translation and rotation), boundary velocities;
+2. pair kinematics: length change ``dr``, axis rotation ``dphi`` (minimum image in x, y);
+3. mean-stress increment ``dsm_i`` of every element from
+   ``dsm_i = Km_i * dtheta_i(de_ij(dsm_i, dsm_j))`` with the free-surface correction (section 3.3):
+   a predictor that assumes the neighbours' increments equal the element's own (exact for
+   homogeneous deformation), then ``n_iter - 1`` block-Jacobi corrector sweeps;
+4. pair update: the strain increment is split between the halves by force equality (section
+   2.1), ``sigma_ij += 2 G de_ij + A dsm_i``, shear split (2.2) with ``tau = 2 G gamma``
+   (tensorial gamma; equivalent to the paper's ``tau = G gamma_eng``); unbonded pairs follow the
+   contact rules: compression only, tension up to the adhesion traction, friction limit;
+5. element stress tensor (seed eq. 3), mean stress, von Mises stress; plastic return (plasticity
+   law) scaling the element's pair-stress deviators and sigma_zz (Wilkins);
+6. fracture check (fracture law) turning bonds into unbonded pairs; pair forces and torques;
+7. gather forces per element (CSR, no atomics), second half kick, reactions and work; fused
+   with it, pass 1 of the next step (so a call makes 7 passes per step, plus one drift pass
+   at its start).
+
+This module is a template: the block between the ``>>> configuration`` markers names the laws
+and the switches.  ``compose`` writes a copy with that block filled in (one file per law
+combination, under the kernel cache folder) so that Numba can cache the compiled kernel on disk;
+imported as it stands, the module is the elastic kernel.  Law functions are globals here, so
+Numba freezes them at compile time and removes the branches of families that are off.
+"""
+import math
+
+import numba as nb
+
+from mcaframe.layout import (
+    AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
+    BC_ROT, BC_X, BC_Y, EBCVX, EBCVY, EDSM, EDSMN, EEFREE, EEPS, EFX, EFY, EJ, EMASS, EMSC, EMZ,
+    EOM, ERAD, ESEQ, ESM, ESXX, ESXY, ESYY, ESZZ, ETH, EVX, EVY, EX, EX0, EY, EY0, IBC, IBODY,
+    IGROUP, IMAT, MA, MG, MK, MKM, MWP, MWZ, MZZ, NC, OPEN, PAREA, PDPHI, PDR, PEA, PEB, PFX, PFY,
+    PGAP, PMA, PMB, PNX, PNY, PRP, PSA, PSB, PTA, PTB, PVN, PVT, QI, QJ, QSTATE, QSUB, TOUCHING,
+)
+
+BONDED, UNBONDED = 1, 2
+FACE = 2.0 / math.sqrt(3.0)   # face separation per pair opening across a close-packed face
+FIXED, DRIVEN = 1, 2
+
+# control vector (runtime scalars)
+C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK = range(10)
+N_CTRL = 10
+
+
+@nb.njit(inline="always")
+def _ramp(t, tr):
+    """Smooth (C1) ramp 0 -> 1 over tr: 0.5 (1 - cos(pi t / tr)); 1 for tr <= 0."""
+    if tr <= 0.0 or t >= tr:
+        return 1.0
+    if t <= 0.0:
+        return 0.0
+    return 0.5 * (1.0 - math.cos(math.pi * t / tr))
+
+
+@nb.njit(inline="always")
+def _min_image(d, L):
+    if L > 0.0:
+        d -= L * math.floor(d / L + 0.5)
+    return d
+
+
+@nb.njit(inline="always")
+def _noop_scalar(a, p):
+    return 0.0
+
+
+@nb.njit(inline="always")
+def _noop_fric(sig, tau, p):
+    return 0.0
+
+
+@nb.njit(inline="always")
+def _noop_frac(sa, sb, ta, tb, smi, smj, seqi, seqj, p):
+    return False
+
+
+# >>> configuration (kernel.compose replaces this block)
+PLAST = FRAC = ADH = FRIC = SECANT = UNIFORM = False
+MANY = True
+PARALLEL = CACHE = False
+yield_fn = hard_fn = trac_fn = pot_fn = _noop_scalar
+break_fn = _noop_frac
+fric_fn = _noop_fric
+# <<< configuration
+
+loop = nb.prange if PARALLEL else range
+
+
+@nb.njit(inline="always")
+def _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2):
+    """Half kick and drift of element i; 1 if it moved more than half the skin since the last
+    neighbour rebuild."""
+    bc = EI[IBC, i]
+    m = E[EMASS, i]
+    hm = 0.5 * dt / m
+    if bc & BC_X:
+        E[EVX, i] = E[EBCVX, i] * th_half
+    else:
+        E[EVX, i] += hm * (E[EFX, i] - drag * m * E[EVX, i])
+    if bc & BC_Y:
+        E[EVY, i] = E[EBCVY, i] * th_half
+    else:
+        E[EVY, i] += hm * (E[EFY, i] - drag * m * E[EVY, i])
+    if bc & BC_ROT:
+        E[EOM, i] = 0.0
+    else:
+        J = E[EJ, i]
+        E[EOM, i] += 0.5 * dt * (E[EMZ, i] - drag * J * E[EOM, i]) / J
+    E[EX, i] += dt * E[EVX, i]
+    E[EY, i] += dt * E[EVY, i]
+    E[ETH, i] += dt * E[EOM, i]
+    ddx = _min_image(E[EX, i] - E[EX0, i], Lx)
+    ddy = _min_image(E[EY, i] - E[EY0, i], Ly)
+    return 1 if ddx * ddx + ddy * ddy > skin2 else 0
+
+
+@nb.njit(inline="always")
+def adh_active(bi, bj, ctrl):
+    if not ADH:
+        return False
+    if ctrl[C_ADH_INTER] > 0.5 and bi == bj:
+        return False
+    return True
+
+@nb.njit(parallel=PARALLEL, cache=CACHE, fastmath=False, nogil=True, error_model="numpy")
+def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p, ad_p, fc_p,
+              acc):
+    """Advance up to ``nsteps`` steps; return the number done (stops early when an element
+    moved more than half the Verlet skin since the last neighbour rebuild, or a bond broke
+    and ``ctrl`` asks for event frames)."""
+    N = E.shape[1]
+    P = PF.shape[1]
+    Lx = ctrl[C_LX]
+    Ly = ctrl[C_LY]
+    tr = ctrl[C_RAMP]
+    n_iter = int(ctrl[C_NITER])
+    tvisc = ctrl[C_TVISC]
+    skin2 = ctrl[C_SKIN2]
+    drag = ctrl[C_DRAG]
+    done = 0
+    if N == 0:
+        return 0
+    # UNIFORM (compile-time): one material and one element size, as in every scene cut from one
+    # lattice; the pair coefficients below are then constants of the call, without divisions
+    # or material lookups in the loops
+    G0 = MAT[0, MG]
+    A0 = MAT[0, MA]
+    R0 = E[ERAD, 0]
+    c0 = 1.0 / (4.0 * G0)            # 1 / (2 G_i + 2 G_j R_i / R_j)
+    k0 = 2.0 * G0 / R0               # 2 G_j / R_j
+    invR0 = 1.0 / R0
+    inv2G0 = 0.5 / G0
+    kd0 = MAT[0, MKM] / (0.5 * NC)   # K_i / D for an element with all its neighbours
+    ivd0 = 1.0 / (2.0 * R0 * dt)     # 1 / ((R_i + R_j) dt)
+    moved = 0
+    for step in range(nsteps):
+        # time from the step count, so any chunking of a run gives the same numbers
+        t = (step0 + step) * dt
+        th_half = _ramp(t + 0.5 * dt, tr)
+        th_full = _ramp(t + dt, tr)
+        # ---- 1. half kick + drift (first step of the call; later steps drift in pass 7) ---
+        if step == 0:
+            moved = 0
+            for i in loop(N):
+                moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2)
+        # ---- 2. pair kinematics -------------------------------------------------------
+        for p in loop(P):
+            i = PI[QI, p]
+            j = PI[QJ, p]
+            dx = _min_image(E[EX, j] - E[EX, i], Lx)
+            dy = _min_image(E[EY, j] - E[EY, i], Ly)
+            r = math.sqrt(dx * dx + dy * dy)
+            nx = dx / r
+            ny = dy / r
+            ox = PF[PNX, p]
+            oy = PF[PNY, p]
+            cr = ox * ny - oy * nx
+            dt_ = ox * nx + oy * ny
+            if dt_ > 0.9999:
+                # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
+                PF[PDPHI, p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
+            else:
+                PF[PDPHI, p] = math.atan2(cr, dt_)
+            PF[PDR, p] = r - PF[PRP, p]
+            PF[PRP, p] = r
+            PF[PNX, p] = nx
+            PF[PNY, p] = ny
+        # ---- 3. mean-stress increments (block Jacobi, warm start) ---------------------
+        if MANY:
+            for it in range(n_iter):
+                # ping-pong buffers, arranged so that the last sweep writes EDSM
+                dst = EDSM if (n_iter - 1 - it) % 2 == 0 else EDSMN
+                src = EDSMN if dst == EDSM else EDSM
+                for i in loop(N):
+                    if UNIFORM:
+                        # c, 2G/R and A are constants: sum first, scale once
+                        q = 0.0
+                        ssrc = 0.0
+                        nb_ = 0
+                        for k in range(off[i], off[i + 1]):
+                            p = adj[k]
+                            side = 0
+                            if p < 0:
+                                p = -p - 1
+                                side = 1
+                            st = PI[QSTATE, p]
+                            if not (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
+                                continue
+                            dsab = PF[PSB, p] - PF[PSA, p]
+                            q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
+                            if it > 0:
+                                ssrc += E[src, PI[QJ, p] if side == 0 else PI[QI, p]]
+                            nb_ += 1
+                        nmiss = NC - nb_
+                        kd = kd0
+                        if nmiss > 0:
+                            kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
+                        if it == 0:
+                            # predictor: neighbours assumed to change their mean stress like
+                            # this element (exact for homogeneous deformation); with equal
+                            # neighbours their terms cancel
+                            E[dst, i] = kd * c0 * q
+                        else:
+                            E[dst, i] = kd * c0 * (q + A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                        continue
+                    mi = EI[IMAT, i]
+                    Gi = MAT[mi, MG]
+                    Ai = MAT[mi, MA]
+                    Ki = MAT[mi, MKM]
+                    Ri = E[ERAD, i]
+                    num = 0.0
+                    csum = 0.0
+                    nb_ = 0
+                    for k in range(off[i], off[i + 1]):
+                        p = adj[k]
+                        side = 0
+                        if p < 0:
+                            p = -p - 1
+                            side = 1
+                        st = PI[QSTATE, p]
+                        if not (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
+                            continue
+                        if side == 0:
+                            j = PI[QJ, p]
+                            s_own = PF[PSA, p]
+                            s_oth = PF[PSB, p]
+                        else:
+                            j = PI[QI, p]
+                            s_own = PF[PSB, p]
+                            s_oth = PF[PSA, p]
+                        mj = EI[IMAT, j]
+                        Gj = MAT[mj, MG]
+                        Rj = E[ERAD, j]
+                        c = 1.0 / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+                        num += c * (s_oth - s_own + 2.0 * Gj * PF[PDR, p] / Rj)
+                        if it == 0:
+                            # predictor: neighbours assumed to change their mean stress
+                            # like this element (exact for homogeneous deformation)
+                            csum += c * (Ai - MAT[mj, MA])
+                        else:
+                            num += c * MAT[mj, MA] * E[src, j]
+                            csum += c * Ai
+                        nb_ += 1
+                    nmiss = NC - nb_
+                    if nmiss < 0:
+                        nmiss = 0
+                    D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
+                    kd = Ki / D
+                    E[dst, i] = kd * num / (1.0 + kd * csum)
+        # ---- 4. pair update: elastic trial + contact rules -----------------------------
+        e_cont = 0.0
+        e_fric = 0.0
+        e_adh = 0.0
+        e_rel = 0.0
+        for p in loop(P):
+            st = PI[QSTATE, p]
+            i = PI[QI, p]
+            j = PI[QJ, p]
+            S = PF[PAREA, p]
+            dr = PF[PDR, p]
+            if st == UNBONDED and PI[QSUB, p] == OPEN:
+                # opening branch: the pair holds the adhesion traction of its gap.  The law
+                # sees the separation of a close-packed face, u = h * 2/sqrt(3) (the pairs
+                # across such a face are inclined at 60 degrees), so that a face has the
+                # law's range, peak traction and work per area.
+                h0 = PF[PGAP, p]
+                h1 = h0 + dr
+                PF[PGAP, p] = h1
+                s_old_a = PF[PSA, p]
+                s_old_b = PF[PSB, p]
+                adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
+                u0 = max(h0, 0.0) * FACE
+                u1 = max(h1, 0.0) * FACE
+                sig = 0.0
+                if adh:
+                    # the law's own work, exact (also on re-contact: the energy returns)
+                    e_adh += S / FACE * (pot_fn(u1, ad_p) - pot_fn(u0, ad_p))
+                if h1 <= 0.0:
+                    PI[QSUB, p] = TOUCHING        # re-contact: elastic branch from zero stress
+                    PF[PGAP, p] = 0.0
+                elif adh:
+                    if SECANT and abs(u1 - u0) > 1e-9 * (u0 + u1) + 1e-300:
+                        # piecewise-constant laws (Dugdale): the secant over the step, so
+                        # a step that jumps past the range still does the work sigma_0 delta
+                        sig = (pot_fn(u1, ad_p) - pot_fn(u0, ad_p)) / (u1 - u0)
+                    else:
+                        # smooth laws: the traction at the current gap (no lag, no
+                        # negative damping)
+                        sig = trac_fn(u1, ad_p)
+                # the halves' stress changes with their strains frozen (massless half
+                # springs): book the change of their elastic energy (release at the end
+                # of the range), mean-stress term included
+                Gi = MAT[EI[IMAT, i], MG]
+                Gj = MAT[EI[IMAT, j], MG]
+                ki = MAT[EI[IMAT, i], MA] / MAT[EI[IMAT, i], MWP] if MANY else 0.0
+                kj = MAT[EI[IMAT, j], MA] / MAT[EI[IMAT, j], MWP] if MANY else 0.0
+                smi = E[ESM, i]
+                smj = E[ESM, j]
+                smi2 = smi + MAT[EI[IMAT, i], MWP] * (sig - s_old_a)
+                smj2 = smj + MAT[EI[IMAT, j], MWP] * (sig - s_old_b)
+                rel_a = S * E[ERAD, i] / (4.0 * Gi) * (s_old_a * s_old_a - sig * sig
+                                                      - ki * (smi * smi - smi2 * smi2))
+                rel_b = S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
+                                                      - kj * (smj * smj - smj2 * smj2))
+                e_rel += rel_a + rel_b
+                PF[PSA, p] = sig
+                PF[PSB, p] = sig
+                PF[PTA, p] = 0.0
+                PF[PTB, p] = 0.0
+                continue
+            dsi = E[EDSM, i] if MANY else 0.0
+            dsj = E[EDSM, j] if MANY else 0.0
+            sa = PF[PSA, p]
+            sb = PF[PSB, p]
+            if UNIFORM:
+                Gi = G0
+                Gj = G0
+                Ai = A0
+                Aj = A0
+                Ri = R0
+                Rj = R0
+                dea = (sb - sa + k0 * dr + A0 * (dsj - dsi)) * c0
+                deb = dr * invR0 - dea
+                h2Gj = inv2G0
+            else:
+                mi = EI[IMAT, i]
+                mj = EI[IMAT, j]
+                Gi = MAT[mi, MG]
+                Gj = MAT[mj, MG]
+                Ai = MAT[mi, MA]
+                Aj = MAT[mj, MA]
+                Ri = E[ERAD, i]
+                Rj = E[ERAD, j]
+                dea = (sb - sa + 2.0 * Gj * dr / Rj + Aj * dsj - Ai * dsi) / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+                deb = (dr - Ri * dea) / Rj
+                h2Gj = 0.5 / Gj
+            sa += 2.0 * Gi * dea + Ai * dsi
+            sb += 2.0 * Gj * deb + Aj * dsj
+            ea = PF[PEA, p] + dea
+            eb = PF[PEB, p] + deb
+            PF[PEA, p] = ea
+            PF[PEB, p] = eb
+            qa = Ri * (1.0 + ea)
+            qb = Rj * (1.0 + eb)
+            dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
+            ta = PF[PTA, p]
+            tb = PF[PTB, p]
+            dga = (qb * (tb - ta) + 2.0 * Gj * dl) / (2.0 * (Gi * qb + Gj * qa))
+            dgb = (ta - tb + 2.0 * Gi * dga) * h2Gj    # equal shear stresses of the halves
+            ta += 2.0 * Gi * dga
+            tb += 2.0 * Gj * dgb
+            if st == UNBONDED:
+                cap = 0.0
+                adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
+                if adh:
+                    cap = trac_fn(0.0, ad_p)
+                if sa > cap or sb > cap:
+                    # tension beyond the sticking limit: open (gap starts at zero)
+                    vol = S * Ri
+                    e_cont += vol * ((max(sa, cap) ** 2 - cap * cap) / (4.0 * Gi)
+                                         + (max(sb, cap) ** 2 - cap * cap) / (4.0 * Gj)
+                                         + (ta * ta) / (4.0 * Gi) + (tb * tb) / (4.0 * Gj))
+                    PI[QSUB, p] = OPEN
+                    PF[PGAP, p] = 0.0
+                    sa = cap
+                    sb = cap
+                    ta = 0.0
+                    tb = 0.0
+                else:
+                    la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
+                    lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
+                    if abs(ta) > la or abs(tb) > lb:
+                        # slip: dissipation = limit stress x slip displacement x area
+                        exa = max(abs(ta) - la, 0.0)
+                        exb = max(abs(tb) - lb, 0.0)
+                        slip = exa * qa / (2.0 * Gi) + exb * qb / (2.0 * Gj)
+                        e_fric += S * 0.5 * (la + lb) * slip
+                        ta = math.copysign(min(abs(ta), la), ta)
+                        tb = math.copysign(min(abs(tb), lb), tb)
+            PF[PSA, p] = sa
+            PF[PSB, p] = sb
+            PF[PTA, p] = ta
+            PF[PTB, p] = tb
+        acc[ACONT] += e_cont
+        acc[AFRIC] += e_fric
+        acc[AADH] += e_adh
+        acc[AREL] += e_rel
+        # ---- 5. element stress, mean stress, von Mises, plastic return ------------------
+        e_plas = 0.0
+        for i in loop(N):
+            mi = EI[IMAT, i]
+            Gi = MAT[mi, MG]
+            Ri = E[ERAD, i]
+            rv = Ri * MAT[mi, 0] / E[EMASS, i]     # R_i / volume_i
+            sxx = 0.0
+            syy = 0.0
+            sxy = 0.0
+            ssum = 0.0
+            esum = 0.0
+            nb_ = 0
+            t_s = 0.0      # sums over the halves that the plastic return scales
+            t_s2 = 0.0
+            t_t2 = 0.0
+            t_n = 0
+            srw = 0.0      # S R of this element's halves (equal for all its pairs)
+            for k in range(off[i], off[i + 1]):
+                p = adj[k]
+                side = 0
+                if p < 0:
+                    p = -p - 1
+                    side = 1
+                st = PI[QSTATE, p]
+                if st != BONDED and st != UNBONDED:
+                    continue
+                if side == 0:
+                    s = PF[PSA, p]
+                    tau = PF[PTA, p]
+                else:
+                    s = PF[PSB, p]
+                    tau = PF[PTB, p]
+                # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the
+                # products below are even in the sign of n; the tensor is symmetrised
+                nx = PF[PNX, p]
+                ny = PF[PNY, p]
+                nxx = nx * nx
+                nyy = ny * ny
+                nxy = nx * ny
+                w = rv * PF[PAREA, p]
+                sxx += w * (s * nxx - tau * nxy)
+                syy += w * (s * nyy + tau * nxy)
+                sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
+                ssum += s
+                if st == BONDED or PI[QSUB, p] == TOUCHING:
+                    e_own = PF[PEA, p] if side == 0 else PF[PEB, p]
+                    esum += e_own
+                    nb_ += 1
+                    if PLAST:
+                        t_s += s
+                        t_s2 += s * s
+                        t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
+                        t_n += 1
+                        srw = Ri * PF[PAREA, p]
+            if MANY:
+                E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]
+            szz = E[ESZZ, i]
+            sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
+            m3 = (sxx + syy + szz) / 3.0
+            dxx = sxx - m3
+            dyy = syy - m3
+            dzz = szz - m3
+            seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
+            M = 1.0
+            if PLAST:
+                ep = E[EEPS, i]
+                sy = yield_fn(ep, pl_p)
+                if seq > sy:
+                    # radial return with hardening: seq - 3G dep = sigma_y(ep + dep)
+                    dep = (seq - sy) / (3.0 * Gi + hard_fn(ep, pl_p))
+                    for _ in range(3):   # Newton refinement for nonlinear hardening
+                        f = seq - 3.0 * Gi * dep - yield_fn(ep + dep, pl_p)
+                        dep += f / (3.0 * Gi + hard_fn(ep + dep, pl_p))
+                    if dep < 0.0:
+                        dep = 0.0
+                    snew = seq - 3.0 * Gi * dep
+                    M = snew / seq
+                    # dissipation = drop of the many-body elastic energy (see
+                    # Integrator.elastic_energy) when the halves and sigma_zz are scaled
+                    s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
+                             + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
+                    szz_new = sm + M * (szz - sm)
+                    # the mean stress changes where the element lacks neighbours
+                    ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
+                    sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
+                    e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
+                                                  + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
+                                                  - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
+                    E[EEPS, i] = ep + dep
+                    E[ESZZ, i] = szz_new
+                    sxx = m3 + M * (sxx - m3)
+                    syy = m3 + M * (syy - m3)
+                    sxy = M * sxy
+                    seq = snew
+            E[EMSC, i] = M
+            E[ESXX, i] = sxx
+            E[ESYY, i] = syy
+            E[ESXY, i] = sxy
+            E[ESM, i] = sm
+            E[ESEQ, i] = seq
+            if nb_ < NC:
+                ef = (0.5 * NC * sm / MAT[mi, MKM] - esum) / (NC - nb_)
+                E[EEFREE, i] = min(max(ef, -0.2), 0.2)
+            else:
+                E[EEFREE, i] = 0.0
+        acc[APLAS] += e_plas
+        # ---- 6. plastic scaling of pair halves, fracture, pair forces -------------------
+        nbroken = 0
+        e_frac = 0.0
+        e_damp = 0.0
+        for p in loop(P):
+            st = PI[QSTATE, p]
+            i = PI[QI, p]
+            j = PI[QJ, p]
+            S = PF[PAREA, p]
+            nx = PF[PNX, p]
+            ny = PF[PNY, p]
+            sa = PF[PSA, p]
+            sb = PF[PSB, p]
+            ta = PF[PTA, p]
+            tb = PF[PTB, p]
+            touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+            if st != BONDED and st != UNBONDED:
+                PF[PFX, p] = 0.0
+                PF[PFY, p] = 0.0
+                PF[PMA, p] = 0.0
+                PF[PMB, p] = 0.0
+                continue
+            if UNIFORM:
+                Gi = G0
+                Gj = G0
+                Ri = R0
+                Rj = R0
+                ivd = ivd0
+            else:
+                Gi = MAT[EI[IMAT, i], MG]
+                Gj = MAT[EI[IMAT, j], MG]
+                Ri = E[ERAD, i]
+                Rj = E[ERAD, j]
+                ivd = 1.0 / ((Ri + Rj) * dt)
+            if PLAST and touching:
+                Mi = E[EMSC, i]
+                Mj = E[EMSC, j]
+                smi = E[ESM, i]
+                smj = E[ESM, j]
+                sa = smi + Mi * (sa - smi)
+                sb = smj + Mj * (sb - smj)
+                ta *= Mi
+                tb *= Mj
+                if st == UNBONDED:
+                    cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
+                    if sa > cap or sb > cap:
+                        sa = min(sa, cap)
+                        sb = min(sb, cap)
+                    la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
+                    lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
+                    ta = math.copysign(min(abs(ta), la), ta)
+                    tb = math.copysign(min(abs(tb), lb), tb)
+            if FRAC and st == BONDED:
+                if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+                    nbroken += 1
+                    e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
+                    PI[QSTATE, p] = UNBONDED
+                    st = UNBONDED
+                    if sa + sb > 0.0:
+                        # a crack opens: gap from zero, traction of the adhesion law
+                        cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
+                        PI[QSUB, p] = OPEN
+                        PF[PGAP, p] = 0.0
+                        sa = cap
+                        sb = cap
+                        ta = 0.0
+                        tb = 0.0
+                    else:
+                        PI[QSUB, p] = TOUCHING
+                        la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
+                        lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
+                        ta = math.copysign(min(abs(ta), la), ta)
+                        tb = math.copysign(min(abs(tb), lb), tb)
+                    e1 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
+                    e_frac += e0 - e1
+            if PLAST or FRAC:         # (only these change the halves here)
+                PF[PSA, p] = sa
+                PF[PSB, p] = sb
+                PF[PTA, p] = ta
+                PF[PTB, p] = tb
+            sbar = 0.5 * (sa + sb)
+            tbar = 0.5 * (ta + tb)
+            if tvisc > 0.0 and touching:
+                # Kelvin-Voigt pair dashpot, relaxation time tvisc, P-wave modulus
+                rate_n = PF[PDR, p] * ivd
+                qa = Ri * (1.0 + PF[PEA, p])
+                qb = Rj * (1.0 + PF[PEB, p])
+                dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
+                rate_t = dl * ivd
+                sv = ctrl[C_PMOD] * tvisc * rate_n
+                tv = 2.0 * 0.5 * (Gi + Gj) * tvisc * rate_t
+                # trapezoidal, like the internal work: the force at the start of the step
+                # (last step's dashpot) and at its end, over this step's motion
+                e_damp += S * 0.5 * ((PF[PVN, p] + sv) * PF[PDR, p] + (PF[PVT, p] + tv) * dl)
+                PF[PVN, p] = sv
+                PF[PVT, p] = tv
+                sbar += sv
+                tbar += tv
+            tx = -ny
+            ty = nx
+            PF[PFX, p] = S * (sbar * nx + tbar * tx)
+            PF[PFY, p] = S * (sbar * ny + tbar * ty)
+            qa = Ri * (1.0 + PF[PEA, p])
+            qb = Rj * (1.0 + PF[PEB, p])
+            PF[PMA, p] = qa * S * tbar
+            PF[PMB, p] = qb * S * tbar
+        acc[ABROKEN] += nbroken
+        acc[AFRAC] += e_frac
+        acc[ADAMP] += e_damp
+        # ---- 7. gather forces, second half kick, reactions, work ------------------------
+        # the last step of this call: no drift of the next step
+        last = step == nsteps - 1 or moved > 0 or (nbroken > 0 and ctrl[C_STOP_BREAK] > 0.5)
+        th_next = _ramp(t + 1.5 * dt, tr)
+        moved_next = 0
+        wint = 0.0
+        wext = 0.0
+        rxf = 0.0
+        ryf = 0.0
+        rxd = 0.0
+        ryd = 0.0
+        wdrag = 0.0
+        for i in loop(N):
+            fx = 0.0
+            fy = 0.0
+            mz = 0.0
+            for k in range(off[i], off[i + 1]):
+                p = adj[k]
+                if p >= 0:
+                    fx += PF[PFX, p]
+                    fy += PF[PFY, p]
+                    mz += PF[PMA, p]
+                else:
+                    p = -p - 1
+                    fx -= PF[PFX, p]
+                    fy -= PF[PFY, p]
+                    mz += PF[PMB, p]
+            vx = E[EVX, i]
+            vy = E[EVY, i]
+            om = E[EOM, i]
+            # trapezoidal work of the internal forces over the drift (exact for linear springs)
+            wx = 0.5 * (E[EFX, i] + fx) * vx * dt
+            wy = 0.5 * (E[EFY, i] + fy) * vy * dt
+            wint -= wx + wy + 0.5 * (E[EMZ, i] + mz) * om * dt
+            bc = EI[IBC, i]
+            g = EI[IGROUP, i]
+            if bc & BC_X:
+                wext -= wx
+                if g == FIXED:
+                    rxf -= fx
+                elif g == DRIVEN:
+                    rxd -= fx
+            if bc & BC_Y:
+                wext -= wy
+                if g == FIXED:
+                    ryf -= fy
+                elif g == DRIVEN:
+                    ryd -= fy
+            if bc & BC_ROT:
+                wext -= 0.5 * (E[EMZ, i] + mz) * om * dt
+            E[EFX, i] = fx
+            E[EFY, i] = fy
+            E[EMZ, i] = mz
+            m = E[EMASS, i]
+            if bc & BC_X:
+                E[EVX, i] = E[EBCVX, i] * th_full
+            else:
+                wdrag += drag * m * vx * vx * dt
+                E[EVX, i] += 0.5 * dt * (fx - drag * m * vx) / m
+            if bc & BC_Y:
+                E[EVY, i] = E[EBCVY, i] * th_full
+            else:
+                wdrag += drag * m * vy * vy * dt
+                E[EVY, i] += 0.5 * dt * (fy - drag * m * vy) / m
+            if bc & BC_ROT:
+                E[EOM, i] = 0.0
+            else:
+                wdrag += drag * E[EJ, i] * om * om * dt
+                E[EOM, i] += 0.5 * dt * (mz - drag * E[EJ, i] * om) / E[EJ, i]
+            if not last:
+                # pass 1 of the next step, fused: its half kick and drift
+                moved_next += _kick_drift(E, EI, i, dt, drag, th_next, Lx, Ly, skin2)
+        acc[AWINT] += wint
+        acc[AWEXT] += wext
+        acc[ADAMP] += wdrag
+        acc[ARXF] = rxf
+        acc[ARYF] = ryf
+        acc[ARXD] = rxd
+        acc[ARYD] = ryd
+        done += 1
+        if last:
+            break
+        moved = moved_next
+    return done
+

@@ -1,0 +1,114 @@
+"""The composed kernel's on-disk cache (mcaframe.kernel).
+
+Expectations: a second fresh process loads the compiled kernel from disk (Numba reports a cache
+hit and no miss); the cached kernel computes exactly what the in-memory kernel computes (same
+source, same arithmetic); an edit of a law's module gives a new kernel file (no stale machine
+code); a law that cannot be imported by name still works, without a disk cache.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from mcaframe import kernel as K
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = textwrap.dedent("""
+    import json, sys
+    sys.path[:0] = [{root!r}, {plugins!r}, {extra!r}]
+    import numpy as np
+    from mcaframe.lattice import Rectangle, hex_points
+    from mcaframe.system import Material, SceneData, System
+    from mcaframe.integrator import Integrator
+    from mcaframe.model import build_model
+    laws = json.loads({laws!r})
+    d = 25e-6
+    pts = hex_points(Rectangle(0, 12 * d, 0, 10 * d), d)
+    n = len(pts)
+    sc = SceneData(x=pts, d=d, thickness=d, body=np.zeros(n, np.int32), group=np.zeros(n, np.int8),
+                   bcmask=np.zeros(n, np.int32), bcv=np.zeros((n, 2)),
+                   materials=[Material(7800.0, 206e9, 0.28)],
+                   material=np.zeros(n, np.int32))
+    s = System(sc)
+    from mcaframe import layout as L
+    s.E[L.EVX] = 2.0 * np.sin(s.E[L.EY] / (3 * d))
+    s.E[L.EVY] = 0.0
+    it = Integrator(s, build_model(laws, {{}}), damping=0.0)
+    it.advance(60)
+    k = it.kernel
+    np.save({out!r}, np.concatenate([s.E.ravel(), s.PF.ravel()]))
+    print(json.dumps({{"hits": sum(k.stats.cache_hits.values()) if hasattr(k, "stats") else -1,
+                      "misses": sum(k.stats.cache_misses.values()) if hasattr(k, "stats") else -1}}))
+""")
+
+LAWS = {"plasticity": {"law": "wilkins", "yield_stress": 300e6, "hardening_modulus": 1e9},
+        "fracture": {"law": "von_mises", "tensile_strength": 2e9},
+        "friction": {"law": "coulomb", "coefficient": 0.3}}
+
+
+def _child(tmp_path, tag, env_extra, laws=LAWS, extra=""):
+    out = tmp_path / f"{tag}.npy"
+    code = CHILD.format(root=str(ROOT), plugins=str(ROOT / "plugins"), extra=extra or str(ROOT),
+                        laws=json.dumps(laws), out=str(out))
+    env = dict(os.environ, MCAFRAME_CACHE_DIR=str(tmp_path / "cache"), **env_extra)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1]), np.load(out)
+
+
+def test_second_process_loads_kernel_from_disk_and_matches_in_memory_kernel(tmp_path):
+    first, a = _child(tmp_path, "first", {})
+    files = list((tmp_path / "cache" / "kernels").glob("step_*.py"))
+    assert len(files) == 1
+    assert first["misses"] >= 1                      # compiled (and saved) in the first process
+    second, b = _child(tmp_path, "second", {})
+    assert second["hits"] >= 1 and second["misses"] == 0, second
+    mem, c = _child(tmp_path, "mem", {"MCAFRAME_KERNEL_CACHE": "0"})
+    assert np.isfinite(a).all()
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, c)
+
+
+def test_edited_law_module_gets_a_new_kernel_file(tmp_path):
+    mod = tmp_path / "mylaw.py"
+    src = textwrap.dedent('''
+        import numba as nb
+        @nb.njit
+        def limit(sig, tau, p):
+            return p[0] * max(-sig, 0.0)   # VERSION 1
+    ''')
+    mod.write_text(src)
+    code = textwrap.dedent(f"""
+        import sys; sys.path[:0] = [{str(tmp_path)!r}, {str(ROOT)!r}]
+        import mylaw
+        from mcaframe import kernel as K
+        K.compose(friction={{"limit": mylaw.limit}})
+    """)
+    env = dict(os.environ, MCAFRAME_CACHE_DIR=str(tmp_path / "cache"))
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=600)
+    mod.write_text(src.replace("VERSION 1", "VERSION 2"))
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=600)
+    files = sorted((tmp_path / "cache" / "kernels").glob("step_*.py"))
+    assert len(files) == 2
+    assert all("from mylaw import limit as fric_fn" in f.read_text() for f in files)
+
+
+def test_law_defined_in_a_function_falls_back_to_memory(tmp_path, monkeypatch):
+    monkeypatch.setenv("MCAFRAME_CACHE_DIR", str(tmp_path / "cache"))
+
+    @nb.njit
+    def limit(sig, tau, p):
+        return p[0]
+
+    k = K.compose(friction={"limit": limit})
+    assert callable(k)
+    assert not (tmp_path / "cache" / "kernels").exists()
