@@ -1,0 +1,74 @@
+"""Conformance of the kernel's two coefficient paths (OpenMM-style: one expectation, every
+implementation).
+
+A system of one material and one element size runs the constant-coefficient path
+(``Integrator.uniform``); the same system with its elements split between two *identical*
+material entries runs the general path (per-pair material lookups and divisions).  The physics
+is the same, so the trajectories must agree to round-off -- with yielding, bond breaking and
+friction switched on, so that every branch of the step is exercised.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from mcaframe import layout as L
+from mcaframe.system import Material
+
+from conftest import STEEL
+
+LAWS = {
+    "plasticity": {"law": "wilkins", "yield_stress": 150e6, "hardening_modulus": 2e9},
+    "fracture": {"law": "von_mises", "tensile_strength": 200e6},
+    "friction": {"law": "coulomb", "coefficient": 0.3},
+}
+
+
+def _sheared_strip(make_periodic_strip, two_materials: bool):
+    s = make_periodic_strip(16, 12, bottom_rows=2, bottom_mask=7)
+    if two_materials:
+        s.materials = [Material(STEEL["rho"], STEEL["E"], STEEL["nu"])] * 2
+        s.MAT = np.vstack([s.MAT, s.MAT])
+        s.EI[L.IMAT] = (s.E[L.EX] > s.E[L.EX].mean()).astype(s.EI.dtype)
+    y = s.E[L.EY]
+    s.E[L.EVX] = 60.0 * (y - y.min()) / np.ptp(y)        # strong shear: yields and breaks
+    return s
+
+
+def _pair(make_periodic_strip, make_integrator, laws):
+    out = []
+    for two in (False, True):
+        s = _sheared_strip(make_periodic_strip, two)
+        it = make_integrator(s, laws, damping=0.1)
+        assert it.uniform is (not two)
+        out.append((s, it))
+    return out
+
+
+def test_general_path_equals_constant_coefficient_path(make_periodic_strip, make_integrator):
+    laws = {k: LAWS[k] for k in ("plasticity", "friction")}
+    (a, ia), (b, ib) = _pair(make_periodic_strip, make_integrator, laws)
+    ia.advance(600)
+    ib.advance(600)
+    assert a.E[L.EEPS].max() > 1e-3                                # plasticity happened
+    np.testing.assert_allclose(b.E[L.EX], a.E[L.EX], rtol=0, atol=1e-12 * a.d)
+    np.testing.assert_allclose(b.E[L.EY], a.E[L.EY], rtol=0, atol=1e-12 * a.d)
+    np.testing.assert_allclose(b.E[L.ESEQ], a.E[L.ESEQ], rtol=0, atol=1e-10 * a.E[L.ESEQ].max())
+    np.testing.assert_allclose(b.PF[L.PTA], a.PF[L.PTA], rtol=0,
+                               atol=1e-10 * np.abs(a.PF[L.PTA]).max())
+
+
+def test_both_paths_break_the_same_bonds_at_the_same_step(make_periodic_strip, make_integrator):
+    """Fracture is a threshold, so after the first breaks round-off differences may flip later
+    ones; the first breaking step and its bonds must agree."""
+    (a, ia), (b, ib) = _pair(make_periodic_strip, make_integrator, LAWS)
+    for step in range(400):
+        ia.advance(1)
+        ib.advance(1)
+        na, nb_ = ia.acc[L.ABROKEN], ib.acc[L.ABROKEN]
+        if na or nb_:
+            break
+    assert na > 0, "no bond broke: the test does not exercise fracture"
+    assert na == nb_
+    np.testing.assert_array_equal(a.PI[L.QSTATE], b.PI[L.QSTATE])
+    np.testing.assert_allclose(b.PF[L.PSA], a.PF[L.PSA], rtol=0,
+                               atol=1e-10 * np.abs(a.PF[L.PSA]).max())
