@@ -1,14 +1,13 @@
-"""The paper's scene (coarse variant): the wear regime switches with the adhesion stress.
+"""The paper's scene: the wear regime switches with the adhesion stress.
 
-Seed paper, section 2: with the rail steel and mu = 0, weak adhesion gives slipping (low wear, no
-separated fragment) and strong adhesion gives grinding or breakaway (fragments).  On the coarse
-recipe the measured threshold lies between 0.05 sigma_b (low: no fragment) and 0.1 sigma_b
-(high: two 2-element grains), far below the paper's 0.7-0.8 sigma_b; the issue's low-wear case
-(0.1 sigma_b) is therefore an expected failure, kept so that it shows when the model changes.
-The tests check the strong-adhesion end, the low regime below the measured threshold, that the
-worn and transferred mass grow with sigma_0, and bookkeeping that can be checked independently
-of the wear code: the worn mass equals the detached element count times Omega h rho, and the
-energy balance closes.
+Seed paper, section 2 (and the issue's behaviour to show): with the rail steel and mu = 0,
+sigma_0 = 0.1 sigma_b gives slipping (low wear, no separated fragment) and sigma_0 = 0.95 sigma_b
+gives grinding or breakaway (fragments).  Both are checked on the default recipe (d = 25 um, the
+paper's mesh; about 40 s each, serial).  The coarse recipe (d = 50 um) is checked at the low end
+and carries the bookkeeping checks that do not depend on the regime: outputs, energy balance,
+reactions.  Measured threshold (README): 0.575-0.6 sigma_b on the default mesh; the coarse mesh
+stays low up to 0.95 sigma_b.  Independent checks: the worn mass equals the detached element
+count times Omega h rho, and the energy balance closes.
 """
 from __future__ import annotations
 
@@ -23,11 +22,12 @@ from mcaframe.recipe import load_recipe
 from mcaframe.runner import run_recipe
 
 RECIPE = "recipes/asperity_contact_small.toml"
+DEFAULT = "recipes/asperity_contact.toml"
 SIGMA_B = 920e6
 
 
-def _run(tmp_path, sigma0, extra=()):
-    rec = load_recipe(RECIPE, ["run.parallel=false", f"laws.adhesion.stress={sigma0!r}", *extra])
+def _run(tmp_path, sigma0, extra=(), recipe=RECIPE):
+    rec = load_recipe(recipe, ["run.parallel=false", f"laws.adhesion.stress={sigma0!r}", *extra])
     out = tmp_path / f"s{int(sigma0 / 1e6)}"
     run_recipe(rec, out, progress=False, quiet=True)
     return json.loads((out / "summary.json").read_text()), out
@@ -35,45 +35,47 @@ def _run(tmp_path, sigma0, extra=()):
 
 @pytest.fixture(scope="module")
 def low(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("low"), 0.05 * SIGMA_B)
+    """Coarse recipe, sigma_0 = 0.1 sigma_b."""
+    return _run(tmp_path_factory.mktemp("low"), 0.1 * SIGMA_B)
 
 
 @pytest.fixture(scope="module")
 def tenth(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("tenth"), 0.1 * SIGMA_B)
+    """Default recipe (the paper's mesh), sigma_0 = 0.1 sigma_b."""
+    return _run(tmp_path_factory.mktemp("tenth"), 0.1 * SIGMA_B, recipe=DEFAULT)
 
 
 @pytest.fixture(scope="module")
 def high(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("high"), 0.95 * SIGMA_B)
+    """Default recipe, sigma_0 = 0.95 sigma_b."""
+    return _run(tmp_path_factory.mktemp("high"), 0.95 * SIGMA_B, recipe=DEFAULT)
 
 
-def test_weak_adhesion_gives_low_wear(low):
-    s, _ = low
+def _assert_low(s):
     assert s["regime"] == "low", s["regime_detail"]
     assert s["fragments"] == 0
     assert s["wear_mass_kg"] == 0.0
 
 
-@pytest.mark.xfail(strict=False, reason="measured: the coarse scene's threshold is between "
-                   "0.05 and 0.1 sigma_b; at 0.1 sigma_b two 2-element grains detach (README)")
+def test_weak_adhesion_gives_low_wear_on_the_coarse_mesh(low):
+    _assert_low(low[0])
+
+
 def test_issue_low_case_tenth_of_strength_gives_low_wear(tenth):
-    s, _ = tenth
-    assert s["regime"] == "low", s["regime_detail"]
+    _assert_low(tenth[0])
 
 
-def test_wear_grows_with_adhesion(low, tenth, high):
-    masses = [c[0]["wear_mass_kg"] for c in (low, tenth, high)]
-    transferred = [c[0]["transferred_mass_kg"] for c in (low, tenth, high)]
-    assert masses[0] <= masses[1] < masses[2]
-    assert transferred[0] <= transferred[1] < transferred[2]
-
-
-def test_strong_adhesion_gives_high_wear(high):
+def test_issue_high_case_strong_adhesion_gives_high_wear(high):
     s, _ = high
     assert s["regime"] == "high", s["regime_detail"]
     assert s["fragments"] >= 1
     assert s["wear_mass_kg"] > 0.0
+
+
+def test_wear_grows_with_adhesion(tenth, high):
+    assert tenth[0]["wear_mass_kg"] < high[0]["wear_mass_kg"]
+    assert tenth[0]["transferred_mass_kg"] <= high[0]["transferred_mass_kg"]
+    assert tenth[0]["broken_bonds"] < high[0]["broken_bonds"]
 
 
 def test_worn_mass_is_detached_elements_times_cell_mass(high):

@@ -11,14 +11,18 @@ Geometry (every value is a ``[scene]`` key; defaults in parentheses, with the re
 * substrate thickness (0.25 mm = 12 rows incl. the 2 outer rows; the paper leaves it open): thick
   enough that the asperity root is not in the held layer, thin enough for a run of minutes;
 * period (2.5 base widths): the upper asperity meets the lower one once, not its periodic image;
-* initial overlap: the paper's 2R/sqrt(3), read literally as the overlap of the two asperity
-  profiles traced through their outermost element centres: the upper tip row lies 2R/sqrt(3)
-  *below* the lower tip row, so three rows interfere (the two tip rows, each with the other
-  body's second row 0.29 d away vertically).  The other reading -- overlap of the hexagonal
-  element cells, tip-row centres 2R/sqrt(3) *apart* -- is ``overlap = "-14.43 um"`` (for
-  d = 25 um, i.e. -2R/sqrt 3); with it the tips
-  only graze (0.42 d of disk interference) and the regime stays low up to sigma_0 = 0.95 sigma_b
-  (README, "The paper's scene");
+* initial overlap: the paper's "overlap by 2R/sqrt(3)", read as the overlap of the two tips'
+  element *cells*.  The paper's own geometry is that of the hexagonal cells: its face area
+  S0 = 2Rh/sqrt(3) (eq. 1) is a cell face, whose side 2R/sqrt(3) is also how far a cell reaches
+  above and below its centre.  Two tip rows whose cells overlap by 2R/sqrt(3) have their centres
+  2R/sqrt(3) apart vertically (``overlap = -2R/sqrt 3`` in this key's convention: the signed
+  overlap of the tip-row centre lines), so the tip elements interpenetrate by 0.42 d as disks
+  and meet with the contact normal 35 degrees above the sliding direction: the least
+  interference of the three readings, which fits the paper's "low-angle regime of contact".
+  The two other readings plough: the overlap of the disks (``-(2R - 2R/sqrt 3)``, -10.57 um at
+  d = 25 um; normal at 25 degrees) and of the tip-row centre lines (``+2R/sqrt 3``: three rows
+  interfere) both give high wear from the interference alone, at sigma_0 = 0 (README, "The
+  paper's scene");
 * loading: the outer 2 rows of the lower substrate are held still; those of the upper one move
   at v_x = V with v_y = 0 (kinematic interference), V = 10 m/s (V / c_s = 0.3 %: quasi-static;
   the paper gives no V), ramped smoothly over ``ramp_time``;
@@ -57,8 +61,9 @@ class AsperityContact(Scene):
                   default=0.25e-3, lo=0.0, lo_open=True),
         Parameter("outer_rows", "1", "rows of each substrate held by the boundary", default=2, lo=1, hi=10),
         Parameter("period_factor", "1", "period in x / asperity base width", default=2.5, lo=1.5, hi=20.0),
-        Parameter("overlap", "m", "vertical overlap of the tip-row centres (default 2R/sqrt 3; "
-                  "negative = a vertical gap between them)", lo=-1.0),
+        Parameter("overlap", "m", "signed vertical overlap of the tip-row centre lines (default "
+                  "-2R/sqrt 3: the tip cells overlap by 2R/sqrt 3; negative = a gap between the "
+                  "centre lines)", lo=-1.0),
         Parameter("velocity", "m/s", "sliding velocity V of the upper outer layer", default=10.0,
                   lo=0.0, lo_open=True),
         Parameter("ramp_time", "s", "smooth velocity ramp duration", default=2e-6, lo=0.0),
@@ -83,7 +88,8 @@ class AsperityContact(Scene):
         if Lx < base + top + 2 * p["clearance"] + 4 * d:
             Lx = d * int(math.ceil((base + top + 2 * p["clearance"] + 4 * d) / d))
         nsub = max(p["outer_rows"] + 1, int(round(p["substrate"] / dy)))
-        overlap = p["overlap"] if p.get("overlap") is not None else d / SQRT3
+        # default: cells overlapping by 2R/sqrt3 = centre lines 2R/sqrt3 apart (docstring)
+        overlap = p["overlap"] if p.get("overlap") is not None else -d / SQRT3
         # lower body: substrate rows 0..nsub-1, asperity rows nsub..nsub+nrows_asp-1
         y_root = (nsub - 1) * dy
         xc0 = 0.5 * Lx
