@@ -62,7 +62,8 @@ def _ramp(t, tr):
 
 @nb.njit(inline="always")
 def _min_image(d, L):
-    if L > 0.0:
+    # the branch skips the division and floor for the usual |d| <= L/2 (same result)
+    if L > 0.0 and abs(d) > 0.5 * L:
         d -= L * math.floor(d / L + 0.5)
     return d
 
@@ -554,9 +555,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 Ri = E[ERAD, i]
                 Rj = E[ERAD, j]
                 ivd = 1.0 / ((Ri + Rj) * dt)
-            if PLAST and touching:
-                Mi = E[EMSC, i]
-                Mj = E[EMSC, j]
+            changed = False
+            Mi = E[EMSC, i] if PLAST else 1.0
+            Mj = E[EMSC, j] if PLAST else 1.0
+            if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
+                # an element yielded this step: its halves' deviators are scaled (pass 5)
+                changed = True
                 smi = E[ESM, i]
                 smj = E[ESM, j]
                 sa = smi + Mi * (sa - smi)
@@ -574,6 +578,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     tb = math.copysign(min(abs(tb), lb), tb)
             if FRAC and st == BONDED:
                 if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+                    changed = True
                     nbroken += 1
                     e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
                     PI[QSTATE, p] = UNBONDED
@@ -595,7 +600,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         tb = math.copysign(min(abs(tb), lb), tb)
                     e1 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
                     e_frac += e0 - e1
-            if PLAST or FRAC:         # (only these change the halves here)
+            if changed:
                 PF[PSA, p] = sa
                 PF[PSB, p] = sb
                 PF[PTA, p] = ta
