@@ -1,5 +1,6 @@
 """Command line: ``mcaframe run RECIPE --out DIR [--set key=value ...]``, ``mcaframe laws``,
-``mcaframe scenes``, ``mcaframe replay FILE``, ``mcaframe convert A.mcap B.rrd``.
+``mcaframe scenes``, ``mcaframe threshold RECIPE --key K --lo A --hi B --tol T --out DIR``,
+``mcaframe replay FILE``, ``mcaframe convert A.mcap B.rrd``.
 
 A user's mistake prints one message naming the file, key, value and what is allowed, and exits
 with code 2 -- no traceback.
@@ -30,6 +31,17 @@ def _cmd_run(args) -> int:
         print(json.dumps(keep, indent=2, default=str))
         print(f"results in {args.out}/summary.json", file=sys.stderr)
     return 0 if summary.get("status") == "completed" else 130
+
+
+def _cmd_threshold(args) -> int:
+    from .threshold import run_threshold
+    res = run_threshold(args.recipe, args.key, args.lo, args.hi, args.tol, args.out,
+                        overrides=args.set or [], progress=not args.quiet)
+    a, b = res["bracket"]
+    u = res["unit"]
+    print(f"{res['key']}: low at {a:.6g} {u}, high at {b:.6g} {u} "
+          f"({len(res['runs'])} runs; {args.out}/threshold.json)")
+    return 0
 
 
 def _cmd_laws(args) -> int:
@@ -63,6 +75,17 @@ def main(argv=None) -> int:
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=_cmd_run)
+    t = sub.add_parser("threshold", help="bisect a recipe value for the switch from low to high wear")
+    t.add_argument("recipe", help="recipe file (TOML) of a scene that reports a wear regime")
+    t.add_argument("--key", required=True, help="dotted path of the value, e.g. laws.adhesion.stress")
+    t.add_argument("--lo", required=True, help="a value giving low wear, e.g. '92 MPa'")
+    t.add_argument("--hi", required=True, help="a value giving high wear, e.g. '874 MPa'")
+    t.add_argument("--tol", required=True, help="width of the final bracket, e.g. '10 MPa'")
+    t.add_argument("--out", required=True, help="folder for the runs and threshold.json")
+    t.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override another recipe value for every run (repeatable)")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=_cmd_threshold)
     sub.add_parser("laws", help="list the available laws and their parameters").set_defaults(func=_cmd_laws)
     sub.add_parser("scenes", help="list the available scenes and their keys").set_defaults(func=_cmd_scenes)
     try:
