@@ -34,12 +34,18 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_threshold(args) -> int:
-    from .threshold import run_threshold
-    res = run_threshold(args.recipe, args.key, args.lo, args.hi, args.tol, args.out,
-                        overrides=args.set or [], progress=not args.quiet)
+    from .threshold import Interrupted, run_threshold
+    try:
+        res = run_threshold(args.recipe, args.key, args.lo, args.hi, args.tol, args.out,
+                            overrides=args.set or [], progress=not args.quiet)
+    except Interrupted as e:
+        print(f"interrupted: {e}; the completed runs are kept -- the same command resumes",
+              file=sys.stderr)
+        return 130
     a, b = res["bracket"]
     u = res["unit"]
-    print(f"{res['key']}: low at {a:.6g} {u}, high at {b:.6g} {u} "
+    note = "" if res["converged"] else " (NOT converged to --tol: run limit reached)"
+    print(f"{res['key']}: low at {a:.6g} {u}, high at {b:.6g} {u}{note} "
           f"({len(res['runs'])} runs; {args.out}/threshold.json)")
     return 0
 

@@ -13,14 +13,18 @@ Caching, in two levels:
   flags, and one ``from <plugin module> import <function>`` line per law -- to
   ``<cache>/kernels/step_<hash>.py`` and imports it; the kernel is compiled with
   ``cache=True``, so a fresh process loads the machine code instead of compiling again.
-  ``<hash>`` covers the template, :mod:`mcaframe.layout`, the source file of every law module,
-  the switches and the Numba version, so an edited law or core gets a new file (Numba's own
-  cache checks only the timestamp of the file that holds the kernel, not of what it calls).
+  ``<hash>`` covers the template, :mod:`mcaframe.layout`, the source files of the law
+  functions and of the jitted functions and project modules they reach through their globals,
+  the switches and the Numba and Python versions, so an edited law, helper or core gets a new
+  file (Numba's own cache checks only the timestamp of the file that holds the kernel, not of
+  what it calls).  Not covered: Numba options set by environment variables (NUMBA_OPT, ...).
+  Old files are not removed; deleting the folder is safe.
 
 ``<cache>`` is ``$MCAFRAME_CACHE_DIR``, else ``$XDG_CACHE_HOME/mcaframe``, else
 ``~/.cache/mcaframe``.  ``MCAFRAME_KERNEL_CACHE=0`` turns the disk cache off.  A law whose
 function cannot be imported by name (defined inside a function, e.g. in a test) and an
-unwritable cache folder fall back to an in-memory kernel that is compiled in every process.
+unwritable cache folder (or any other failure of the disk cache, with a warning) fall back to
+an in-memory kernel that is compiled in every process.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ import hashlib
 import importlib.util
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numba as nb
@@ -40,6 +45,7 @@ from .step import (  # noqa: F401  (re-exported: the control vector layout)
 )
 
 _CACHE: dict = {}
+_LIBRARIES = {"numba", "numpy", "llvmlite", "scipy", "math"}   # not hashed into the cache key
 _BEGIN = "# >>> configuration"
 _END = "# <<< configuration"
 
@@ -115,6 +121,36 @@ def _config(fams, many, parallel, secant, uniform, imports: dict | None, cache: 
     return "\n".join(lines)
 
 
+def _source_files(fns) -> set[str]:
+    """Source files of the law functions and of every jitted function or module they reach
+    through their globals (a law's helpers may live in another module)."""
+    files: set[str] = set()
+    seen: set[int] = set()
+    stack = list(fns)
+    while stack:
+        fn = stack.pop()
+        if id(fn) in seen:
+            continue
+        seen.add(id(fn))
+        py = getattr(fn, "py_func", None)
+        if py is None:
+            continue
+        mod = sys.modules.get(py.__module__)
+        if mod is not None and getattr(mod, "__file__", None):
+            files.add(mod.__file__)
+        g = py.__globals__
+        for name in py.__code__.co_names:
+            v = g.get(name)
+            if v is None:
+                continue
+            if hasattr(v, "py_func"):
+                stack.append(v)
+            elif (type(v).__name__ == "module" and getattr(v, "__file__", None)
+                  and v.__name__.split(".")[0] not in _LIBRARIES):
+                files.add(v.__file__)      # e.g. constants read from a project module
+    return files
+
+
 def _specialise(template: str, config: str) -> str:
     a = template.index(_BEGIN)
     b = template.index(_END, a) + len(_END)
@@ -139,15 +175,17 @@ def _build(fams, many, parallel, secant, uniform):
         source = _specialise(template, _config(fams, many, parallel, secant, uniform, imports, True))
         h = hashlib.sha256(source.encode())
         h.update(Path(_layout.__file__).read_bytes())
-        for mod in sorted({m for m, _ in imports.values()}):
-            h.update(Path(sys.modules[mod].__file__).read_bytes())
+        for path in sorted(_source_files(fns.values())):
+            h.update(path.encode())
+            h.update(Path(path).read_bytes())
         h.update(nb.__version__.encode())
         h.update(sys.version.encode())
         name = "step_" + h.hexdigest()[:20]
         try:
             return _load_file(name, source)
-        except OSError:
-            pass          # unwritable cache folder: compile in memory
+        except Exception as e:  # noqa: BLE001 -- any cache failure: compile in memory instead
+            warnings.warn(f"mcaframe: kernel disk cache unavailable ({type(e).__name__}: {e}); "
+                          "compiling in memory", RuntimeWarning, stacklevel=2)
     source = _specialise(template, _config(fams, many, parallel, secant, uniform, None, False))
     ns = {"__name__": "mcaframe_step_inmemory", "_LAWS": fns}
     exec(compile(source, "<mcaframe step kernel>", "exec"), ns)  # our own template, not user text
@@ -168,5 +206,9 @@ def _load_file(name: str, source: str):
     spec = importlib.util.spec_from_file_location(mod_name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[mod_name] = mod
-    spec.loader.exec_module(mod)
-    return mod.run_steps
+    try:
+        spec.loader.exec_module(mod)
+        return mod.run_steps
+    except BaseException:
+        sys.modules.pop(mod_name, None)      # never leave a half-imported kernel module
+        raise

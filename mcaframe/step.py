@@ -148,7 +148,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     drag = ctrl[C_DRAG]
     done = 0
     if N == 0:
-        return 0
+        return nsteps
     # UNIFORM (compile-time): one material and one element size, as in every scene cut from one
     # lattice; the pair coefficients below are then constants of the call, without divisions
     # or material lookups in the loops
@@ -637,7 +637,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         # ---- 7. gather forces, second half kick, reactions, work ------------------------
         # the last step of this call: no drift of the next step
         last = step == nsteps - 1 or moved > 0 or (nbroken > 0 and ctrl[C_STOP_BREAK] > 0.5)
-        th_next = _ramp(t + 1.5 * dt, tr)
+        # the next step's half-step time, computed as that step computes it (chunking-exact)
+        th_next = _ramp((step0 + step + 1) * dt + 0.5 * dt, tr)
         moved_next = 0
         wint = 0.0
         wext = 0.0

@@ -9,7 +9,9 @@ recipe value (sigma_0, mu, K_e, a geometric key) by bisection on the regime labe
 reports (``summary["regime"]``, ``"low"`` or ``"high"``), assuming the label switches once in
 the bracket.  Each evaluation is a complete run in its own folder under ``--out``; a run whose
 ``summary.json`` is already there is read instead of repeated, so an interrupted search resumes
-where it stopped.  The result, every run and the final bracket go to ``threshold.json``.
+where it stopped (a run made from a different resolved recipe -- other ``--set`` values, an
+edited recipe file -- is repeated).  The result, every run and the final bracket go to
+``threshold.json``.
 
 Law parameters are runtime arrays, so every run of a search reuses one compiled kernel.
 """
@@ -22,6 +24,10 @@ from pathlib import Path
 from typing import Callable
 
 from .errors import UserError
+
+
+class Interrupted(Exception):
+    """A run of the search was interrupted (Ctrl-C); the completed runs are kept."""
 
 
 def _quantity(text: str, source: str):
@@ -73,7 +79,8 @@ def bisect_threshold(evaluate: Callable[[float], str], lo: float, hi: float, tol
         else:
             raise UserError(f"the scene reported the regime '{r}'", file="threshold",
                             value=mid, allowed="'low' or 'high'")
-    return {"bracket": [a, b], "threshold": 0.5 * (a + b), "evaluations": seen}
+    return {"bracket": [a, b], "threshold": 0.5 * (a + b), "evaluations": seen,
+            "converged": b - a <= tol}
 
 
 def run_threshold(recipe_path: str, key: str, lo: str, hi: str, tol: str, out: str | Path,
@@ -83,29 +90,36 @@ def run_threshold(recipe_path: str, key: str, lo: str, hi: str, tol: str, out: s
     from .recipe import load_recipe
     from .runner import run_recipe
     out = Path(out)
-    m_lo, u = _quantity(lo, "--lo")
-    m_hi, u_hi = _quantity(hi, "--hi")
-    m_tol, u_tol = _quantity(tol, "--tol")
-    from .units import to_si
-    if u_hi != u:                       # express hi and tol in lo's unit
-        m_hi = to_si(hi, u or "1", source="--hi")
-    if u_tol != u and u_tol:
-        m_tol = to_si(tol, u or "1", source="--tol")
+    ends = {"--lo": _quantity(lo, "--lo"), "--hi": _quantity(hi, "--hi"),
+            "--tol": _quantity(tol, "--tol")}
+    # the search's unit: the first one given; bare numbers are SI (as in recipes)
+    u = next((unit for _, unit in ends.values() if unit), "")
+    vals = {}
+    for flag, (mag, unit) in ends.items():
+        vals[flag] = mag if unit == u else _convert(mag, unit, u, flag, {"--lo": lo, "--hi": hi,
+                                                                         "--tol": tol}[flag])
+    m_lo, m_hi, m_tol = vals["--lo"], vals["--hi"], vals["--tol"]
     load_recipe(recipe_path, list(overrides or []) + [f"{key}={_toml(m_lo, u)}"])  # fail early
     runs = []
 
     def evaluate(v: float) -> str:
-        folder = out / f"{key.replace('.', '_')}={v:.6g}{u.replace(' ', '')}"
+        folder = out / f"{key.replace('.', '_')}={v:.12g}{_safe(u)}"
         summary_file = folder / "summary.json"
+        these = list(overrides or []) + [f"{key}={_toml(v, u)}"]
         summary = None
         if summary_file.is_file():
             try:
                 summary = json.loads(summary_file.read_text())
             except ValueError:
                 summary = None
-        if summary is None or summary.get("status") != "completed":
-            rec = load_recipe(recipe_path, list(overrides or []) + [f"{key}={_toml(v, u)}"])
+        rec = load_recipe(recipe_path, these)
+        # reuse a finished run only if it was made from the same resolved recipe
+        same = (summary is not None and summary.get("status") == "completed"
+                and summary.get("recipe") == json.loads(json.dumps(rec.resolved(), default=str)))
+        if not same:
             summary = run_recipe(rec, folder, progress=progress, quiet=True)
+            if summary.get("status") != "completed":
+                raise Interrupted(f"the run in {folder} ended '{summary.get('status')}'")
         if "regime" not in summary:
             raise UserError("the scene reports no wear regime", file=recipe_path, key="scene.type",
                             allowed="a scene whose summary has 'regime' (asperity_contact)")
@@ -122,12 +136,34 @@ def run_threshold(recipe_path: str, key: str, lo: str, hi: str, tol: str, out: s
     res = bisect_threshold(evaluate, m_lo, m_hi, m_tol)
     result = {"recipe": str(recipe_path), "key": key, "unit": u, "overrides": list(overrides or []),
               "bracket": res["bracket"], "threshold": res["threshold"], "tolerance": m_tol,
-              "runs": runs}
+              "converged": res["converged"], "runs": runs}
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / "threshold.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))
     os.replace(tmp, out / "threshold.json")
     return result
+
+
+def _convert(mag: float, unit: str, target: str, flag: str, text) -> float:
+    """``mag`` in ``unit`` ("" = SI) expressed in ``target`` ("" = SI)."""
+    from .units import _ureg
+    ureg = _ureg()
+    q = ureg.Quantity(mag, unit) if unit else None
+    try:
+        if q is None:                                    # a bare number: SI
+            one = ureg.Quantity(1.0, target).to_base_units().magnitude
+            return mag / one
+        return float(q.to(target).magnitude) if target else float(q.to_base_units().magnitude)
+    except Exception:
+        raise UserError(f"the unit does not match the other values (needs {target or 'SI'})",
+                        file=flag, value=text, allowed=f"a quantity convertible to {target}") from None
+
+
+def _safe(unit: str) -> str:
+    """A unit as part of a folder name (ASCII, no separators)."""
+    t = unit.replace(" ", "").replace("/", "per").replace("**", "").replace("*", "")
+    t = t.replace("µ", "u").replace("μ", "u")
+    return "".join(c for c in t if c.isalnum() or c in "._-")
 
 
 def _toml(v: float, unit: str) -> str:

@@ -72,3 +72,18 @@ def test_both_paths_break_the_same_bonds_at_the_same_step(make_periodic_strip, m
     np.testing.assert_array_equal(a.PI[L.QSTATE], b.PI[L.QSTATE])
     np.testing.assert_allclose(b.PF[L.PSA], a.PF[L.PSA], rtol=0,
                                atol=1e-10 * np.abs(a.PF[L.PSA]).max())
+
+
+def test_chunking_of_a_run_does_not_change_it(make_periodic_strip, make_integrator):
+    """One call of 600 steps and 600 calls of one step give the same bits, also while the
+    boundary velocity ramps up (the fused drift evaluates the next step's ramp exactly as that
+    step would)."""
+    out = []
+    for chunk in (600, 1):
+        s = make_periodic_strip(12, 8, bottom_rows=2, bottom_mask=7, bottom_v=(3.0, 0.5))
+        it = make_integrator(s, LAWS, damping=0.1, ramp_time=4e-7)   # ~400 steps of ramp
+        assert 300 * it.dt < 4e-7 < 600 * it.dt
+        for _ in range(600 // chunk):
+            it.advance(chunk)
+        out.append(np.concatenate([s.E[L.EX], s.E[L.EY], s.E[L.EVX], s.PF[L.PSA]]))
+    np.testing.assert_array_equal(out[0], out[1])

@@ -75,9 +75,18 @@ def test_cli_bisects_mu_on_the_coarse_scene_and_resumes(tmp_path):
         assert (Path(folder) / "summary.json").stat().st_mtime == t
 
 
-def test_cli_refuses_a_bracket_without_a_switch(tmp_path):
+def test_cli_refuses_a_reversed_bracket_in_one_line(tmp_path):
     p = _cli("threshold", "recipes/asperity_contact_small.toml", "--key", "laws.adhesion.stress",
-             "--lo", "92 MPa", "--hi", "874 MPa", "--tol", "100 MPa", "--out", str(tmp_path),
-             "--set", "run.parallel=false", "--quiet")
+             "--lo", "0.874 GPa", "--hi", "92 MPa", "--tol", "10 MPa", "--out", str(tmp_path),
+             "--quiet")
     assert p.returncode == 2
-    assert "do not bracket" in p.stderr and "Traceback" not in p.stderr
+    assert "lo < hi" in p.stderr and "Traceback" not in p.stderr
+    assert not list(tmp_path.iterdir())        # nothing was run
+
+
+def test_mixed_units_are_expressed_in_the_first_unit():
+    from mcaframe.threshold import _convert
+    assert _convert(0.874, "GPa", "MPa", "--hi", "0.874 GPa") == pytest.approx(874.0)
+    assert _convert(5e8, "", "MPa", "--lo", "5e8") == pytest.approx(500.0)    # bare number: SI
+    with pytest.raises(UserError, match="unit"):
+        _convert(3.0, "m", "MPa", "--hi", "3 m")
