@@ -16,6 +16,7 @@ import os
 import re
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -44,11 +45,13 @@ def doubled(src: str, k: int) -> str:
     return "\n".join(out)
 
 
-def compile_kernel(src: str):
+_TMP = Path(tempfile.mkdtemp(prefix="mcaframe-bench-passes-"))
+
+
+def compile_kernel(src: str, tag: str):
+    """The elastic serial kernel from template text ``src`` (imported from a temporary file)."""
     src = K._specialise(src, K._config(OFF, True, False, False, True, None, False))
-    ns = {"__name__": "bench_passes_kernel", "_LAWS": {}}
-    exec(compile(src, "<bench_passes>", "exec"), ns)  # the repository's own template
-    return ns["run_steps"]
+    return K._import(f"bench_passes_{tag}", _TMP / f"{tag}.py", src, {"_LAWS": {}}, register=False)
 
 
 def main(argv=None):
@@ -58,9 +61,9 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=40)
     args = ap.parse_args(argv)
     src = STEP.read_text()
-    kernels = {"as shipped": compile_kernel(src)}
+    kernels = {"as shipped": compile_kernel(src, "base")}
     for k in range(2, 8):
-        kernels[f"pass {k}"] = compile_kernel(doubled(src, k))
+        kernels[f"pass {k}"] = compile_kernel(doubled(src, k), f"pass{k}")
     its = {}
     for name, kern in kernels.items():
         it = b.mca_integrator(args.n, {}, False)

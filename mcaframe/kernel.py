@@ -32,6 +32,7 @@ import hashlib
 import importlib.util
 import os
 import sys
+import tempfile
 import warnings
 from pathlib import Path
 
@@ -45,6 +46,7 @@ from .step import (  # noqa: F401  (re-exported: the control vector layout)
 )
 
 _CACHE: dict = {}
+_N_MEM = 0          # in-memory kernels made in this process (unique module names)
 _LIBRARIES = {"numba", "numpy", "llvmlite", "scipy", "math"}   # not hashed into the cache key
 _BEGIN = "# >>> configuration"
 _END = "# <<< configuration"
@@ -186,10 +188,14 @@ def _build(fams, many, parallel, secant, uniform):
         except Exception as e:  # noqa: BLE001 -- any cache failure: compile in memory instead
             warnings.warn(f"mcaframe: kernel disk cache unavailable ({type(e).__name__}: {e}); "
                           "compiling in memory", RuntimeWarning, stacklevel=2)
+    # in memory: the same template, the law functions handed over as the module global _LAWS,
+    # imported from a private temporary folder (nothing is cached)
     source = _specialise(template, _config(fams, many, parallel, secant, uniform, None, False))
-    ns = {"__name__": "mcaframe_step_inmemory", "_LAWS": fns}
-    exec(compile(source, "<mcaframe step kernel>", "exec"), ns)  # our own template, not user text
-    return ns["run_steps"]
+    global _N_MEM
+    _N_MEM += 1
+    folder = Path(tempfile.mkdtemp(prefix="mcaframe-kernel-"))
+    return _import(f"mcaframe_kernel_mem{_N_MEM}_{os.getpid()}", folder / "step_mem.py", source,
+                   {"_LAWS": fns}, register=False)
 
 
 def _load_file(name: str, source: str):
@@ -203,9 +209,19 @@ def _load_file(name: str, source: str):
     mod_name = f"mcaframe_kernel_{name}"
     if mod_name in sys.modules:
         return sys.modules[mod_name].run_steps
+    return _import(mod_name, path, None, {}, register=True)
+
+
+def _import(mod_name: str, path: Path, source: str | None, globals_: dict, register: bool):
+    """Import the generated module at ``path`` (written first if ``source`` is given) with
+    ``globals_`` set before its code runs; return its ``run_steps``."""
+    if source is not None:
+        path.write_text(source, encoding="utf-8")
     spec = importlib.util.spec_from_file_location(mod_name, path)
     mod = importlib.util.module_from_spec(spec)
-    sys.modules[mod_name] = mod
+    mod.__dict__.update(globals_)
+    if register:
+        sys.modules[mod_name] = mod
     try:
         spec.loader.exec_module(mod)
         return mod.run_steps

@@ -96,6 +96,22 @@ loop = nb.prange if PARALLEL else range
 
 
 @nb.njit(inline="always")
+def _adjacent(adj, k):
+    """Pair index and side (0: the element is the pair's i, 1: its j) of CSR entry k."""
+    p = adj[k]
+    if p < 0:
+        return -p - 1, 1
+    return p, 0
+
+
+@nb.njit(inline="always")
+def _touching(PI, p):
+    """A bonded pair, or an unbonded one in contact: it carries the elastic response."""
+    st = PI[QSTATE, p]
+    return st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+
+
+@nb.njit(inline="always")
 def _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2):
     """Half kick and drift of element i; 1 if it moved more than half the skin since the last
     neighbour rebuild."""
@@ -207,13 +223,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         ssrc = 0.0
                         nb_ = 0
                         for k in range(off[i], off[i + 1]):
-                            p = adj[k]
-                            side = 0
-                            if p < 0:
-                                p = -p - 1
-                                side = 1
-                            st = PI[QSTATE, p]
-                            if not (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
+                            p, side = _adjacent(adj, k)
+                            if not _touching(PI, p):
                                 continue
                             dsab = PF[PSB, p] - PF[PSA, p]
                             q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
@@ -241,13 +252,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     csum = 0.0
                     nb_ = 0
                     for k in range(off[i], off[i + 1]):
-                        p = adj[k]
-                        side = 0
-                        if p < 0:
-                            p = -p - 1
-                            side = 1
-                        st = PI[QSTATE, p]
-                        if not (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
+                        p, side = _adjacent(adj, k)
+                        if not _touching(PI, p):
                             continue
                         if side == 0:
                             j = PI[QJ, p]
