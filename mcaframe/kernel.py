@@ -28,9 +28,11 @@ an in-memory kernel that is compiled in every process.
 """
 from __future__ import annotations
 
+import atexit
 import hashlib
 import importlib.util
 import os
+import shutil
 import sys
 import tempfile
 import warnings
@@ -194,6 +196,7 @@ def _build(fams, many, parallel, secant, uniform):
     global _N_MEM
     _N_MEM += 1
     folder = Path(tempfile.mkdtemp(prefix="mcaframe-kernel-"))
+    atexit.register(shutil.rmtree, folder, True)
     return _import(f"mcaframe_kernel_mem{_N_MEM}_{os.getpid()}", folder / "step_mem.py", source,
                    {"_LAWS": fns}, register=False)
 
