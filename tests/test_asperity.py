@@ -152,3 +152,16 @@ def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
         for grp in ("element_ints", "pair_ints"):
             for k in a[grp]:
                 np.testing.assert_array_equal(a[grp][k], b[grp][k])
+
+
+@pytest.mark.slow
+def test_threshold_falls_with_hardening(tmp_path):
+    """Seed paper: sigma_0* falls as the hardening coefficient K_e rises.  Measured (README):
+    sigma_0* > 0.95 sigma_b at K_e = 0.8 GPa and < 0.1 sigma_b at 4.1 GPa, so the strongest
+    adhesion is still low wear at the low K_e and the weakest is already high wear at the high K_e."""
+    soft, _ = _run(tmp_path / "soft", 0.95 * SIGMA_B, ['material.hardening_modulus="0.8 GPa"'],
+                   recipe=DEFAULT)
+    hard, _ = _run(tmp_path / "hard", 0.1 * SIGMA_B, ['material.hardening_modulus="4.1 GPa"'],
+                   recipe=DEFAULT)
+    assert soft["regime"] == "low", soft["regime_detail"]
+    assert hard["regime"] == "high", hard["regime_detail"]
