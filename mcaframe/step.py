@@ -439,11 +439,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             t_n = 0
             srw = 0.0      # S R of this element's halves (equal for all its pairs)
             for k in range(off[i], off[i + 1]):
-                p = adj[k]
-                side = 0
-                if p < 0:
-                    p = -p - 1
-                    side = 1
+                p, side = _adjacent(adj, k)
                 st = PI[QSTATE, p]
                 if st != BONDED and st != UNBONDED:
                     continue
@@ -542,7 +538,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             sb = PF[PSB, p]
             ta = PF[PTA, p]
             tb = PF[PTB, p]
-            touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+            touching = _touching(PI, p)
             if st != BONDED and st != UNBONDED:
                 PF[PFX, p] = 0.0
                 PF[PFY, p] = 0.0

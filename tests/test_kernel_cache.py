@@ -102,13 +102,60 @@ def test_edited_law_module_gets_a_new_kernel_file(tmp_path):
     assert all("from mylaw import limit as fric_fn" in f.read_text() for f in files)
 
 
+def test_edited_helper_module_of_a_law_gets_a_new_kernel_file(tmp_path):
+    """Numba's own cache would not see an edit of a module the law calls into; the kernel
+    file's hash must (and an unchanged rerun must reuse the file)."""
+    (tmp_path / "helper.py").write_text(textwrap.dedent('''
+        import numba as nb
+        @nb.njit(inline="always")
+        def scale(x):
+            return 1.0 * x   # VERSION 1
+    '''))
+    (tmp_path / "mylaw2.py").write_text(textwrap.dedent('''
+        import numba as nb
+        from helper import scale
+        @nb.njit
+        def limit(sig, tau, p):
+            return scale(p[0] * max(-sig, 0.0))
+    '''))
+    code = textwrap.dedent(f"""
+        import sys; sys.path[:0] = [{str(tmp_path)!r}, {str(ROOT)!r}]
+        import mylaw2
+        from mcaframe import kernel as K
+        K.compose(friction={{"limit": mylaw2.limit}})
+    """)
+    env = dict(os.environ, MCAFRAME_CACHE_DIR=str(tmp_path / "cache"))
+    kernels = tmp_path / "cache" / "kernels"
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=600)
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=600)
+    assert len(list(kernels.glob("step_*.py"))) == 1            # unchanged: reused
+    h = tmp_path / "helper.py"
+    h.write_text(h.read_text().replace("1.0 * x   # VERSION 1", "2.0 * x   # VERSION 2"))
+    subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=600)
+    assert len(list(kernels.glob("step_*.py"))) == 2            # edited helper: new kernel
+
+
 def test_law_defined_in_a_function_falls_back_to_memory(tmp_path, monkeypatch):
+    """The in-memory kernel runs, and on a bonded block (where friction never acts) it
+    computes what the cached elastic kernel computes."""
+    import sys as _sys
+    _sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_core as b
+    from mcaframe import layout as L
     monkeypatch.setenv("MCAFRAME_CACHE_DIR", str(tmp_path / "cache"))
 
     @nb.njit
     def limit(sig, tau, p):
-        return p[0]
+        return 0.0
 
-    k = K.compose(friction={"limit": limit})
-    assert callable(k)
-    assert not (tmp_path / "cache" / "kernels").exists()
+    k = K.compose(friction={"limit": limit}, uniform=True)
+    assert not list((tmp_path / "cache" / "kernels").glob("step_*.py"))
+    runs = []
+    for kern in (None, k):
+        it = b.mca_integrator(300, {}, False)
+        if kern is not None:
+            it.kernel = kern
+        it.advance(50)
+        runs.append(it.sys.E[[L.EX, L.EY, L.ESM]].copy())
+    assert np.isfinite(runs[1]).all()
+    np.testing.assert_allclose(runs[1], runs[0], rtol=1e-12, atol=0)
