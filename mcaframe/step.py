@@ -37,7 +37,7 @@ from mcaframe.layout import (
     AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
     BC_ROT, BC_X, BC_Y, EBCVX, EBCVY, EDSM, EDSMN, EEFREE, EEPS, EFX, EFY, EJ, EMASS, EMSC, EMZ,
     EOM, ERAD, ESEQ, ESM, ESXX, ESXY, ESYY, ESZZ, ETH, EVX, EVY, EX, EX0, EY, EY0, IBC, IBODY,
-    IGROUP, IMAT, MA, MG, MK, MKM, MWP, MWZ, MZZ, NC, OPEN, PAREA, PDPHI, PDR, PEA, PEB, PFX, PFY,
+    IGROUP, IMAT, MA, MG, MK, MKM, MRHO, MWP, MWZ, MZZ, NC, OPEN, PAREA, PDPHI, PDR, PEA, PEB, PFX, PFY,
     PGAP, PMA, PMB, PNX, PNY, PRP, PSA, PSB, PTA, PTB, PVN, PVT, QI, QJ, QSTATE, QSUB, TOUCHING,
 )
 
@@ -112,25 +112,23 @@ def _touching(PI, p):
 
 
 @nb.njit(inline="always")
-def _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2):
-    """Half kick and drift of element i; 1 if it moved more than half the skin since the last
-    neighbour rebuild."""
+def _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im, iJ):
+    """Half kick and drift of element i (inverse mass ``im``, inverse moment of inertia ``iJ``);
+    1 if it moved more than half the skin since the last neighbour rebuild."""
     bc = EI[IBC, i]
-    m = E[EMASS, i]
-    hm = 0.5 * dt / m
+    hdt = 0.5 * dt
     if bc & BC_X:
         E[EVX, i] = E[EBCVX, i] * th_half
     else:
-        E[EVX, i] += hm * (E[EFX, i] - drag * m * E[EVX, i])
+        E[EVX, i] += hdt * (E[EFX, i] * im - drag * E[EVX, i])
     if bc & BC_Y:
         E[EVY, i] = E[EBCVY, i] * th_half
     else:
-        E[EVY, i] += hm * (E[EFY, i] - drag * m * E[EVY, i])
+        E[EVY, i] += hdt * (E[EFY, i] * im - drag * E[EVY, i])
     if bc & BC_ROT:
         E[EOM, i] = 0.0
     else:
-        J = E[EJ, i]
-        E[EOM, i] += 0.5 * dt * (E[EMZ, i] - drag * J * E[EOM, i]) / J
+        E[EOM, i] += hdt * (E[EMZ, i] * iJ - drag * E[EOM, i])
     E[EX, i] += dt * E[EVX, i]
     E[EY, i] += dt * E[EVY, i]
     E[ETH, i] += dt * E[EOM, i]
@@ -177,6 +175,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     inv2G0 = 0.5 / G0
     kd0 = MAT[0, MKM] / (0.5 * NC)   # K_i / D for an element with all its neighbours
     ivd0 = 1.0 / (2.0 * R0 * dt)     # 1 / ((R_i + R_j) dt)
+    im0 = 1.0 / E[EMASS, 0]          # equal masses and inertias (checked by the integrator)
+    iJ0 = 1.0 / E[EJ, 0]
+    rv0 = R0 * MAT[0, MRHO] * im0    # R_i / volume_i
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -187,7 +188,11 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         if step == 0:
             moved = 0
             for i in loop(N):
-                moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2)
+                if UNIFORM:
+                    moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im0, iJ0)
+                else:
+                    moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2,
+                                         1.0 / E[EMASS, i], 1.0 / E[EJ, i])
         # ---- 2. pair kinematics -------------------------------------------------------
         for p in loop(P):
             i = PI[QI, p]
@@ -195,8 +200,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             dx = _min_image(E[EX, j] - E[EX, i], Lx)
             dy = _min_image(E[EY, j] - E[EY, i], Ly)
             r = math.sqrt(dx * dx + dy * dy)
-            nx = dx / r
-            ny = dy / r
+            ir = 1.0 / r
+            nx = dx * ir
+            ny = dy * ir
             ox = PF[PNX, p]
             oy = PF[PNY, p]
             cr = ox * ny - oy * nx
@@ -426,7 +432,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             mi = EI[IMAT, i]
             Gi = MAT[mi, MG]
             Ri = E[ERAD, i]
-            rv = Ri * MAT[mi, 0] / E[EMASS, i]     # R_i / volume_i
+            rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
             sxx = 0.0
             syy = 0.0
             sxy = 0.0
@@ -538,7 +544,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             sb = PF[PSB, p]
             ta = PF[PTA, p]
             tb = PF[PTB, p]
-            touching = _touching(PI, p)
+            # written out, not _touching(PI, p): with the helper inlined here the serial
+            # elastic step measured 30 % slower (bench_passes / A-B of the two templates)
+            touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
             if st != BONDED and st != UNBONDED:
                 PF[PFX, p] = 0.0
                 PF[PFY, p] = 0.0
@@ -691,24 +699,31 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             E[EFY, i] = fy
             E[EMZ, i] = mz
             m = E[EMASS, i]
+            J = E[EJ, i]
+            if UNIFORM:
+                im = im0
+                iJ = iJ0
+            else:
+                im = 1.0 / m
+                iJ = 1.0 / J
             if bc & BC_X:
                 E[EVX, i] = E[EBCVX, i] * th_full
             else:
                 wdrag += drag * m * vx * vx * dt
-                E[EVX, i] += 0.5 * dt * (fx - drag * m * vx) / m
+                E[EVX, i] += 0.5 * dt * (fx * im - drag * vx)
             if bc & BC_Y:
                 E[EVY, i] = E[EBCVY, i] * th_full
             else:
                 wdrag += drag * m * vy * vy * dt
-                E[EVY, i] += 0.5 * dt * (fy - drag * m * vy) / m
+                E[EVY, i] += 0.5 * dt * (fy * im - drag * vy)
             if bc & BC_ROT:
                 E[EOM, i] = 0.0
             else:
-                wdrag += drag * E[EJ, i] * om * om * dt
-                E[EOM, i] += 0.5 * dt * (mz - drag * E[EJ, i] * om) / E[EJ, i]
+                wdrag += drag * J * om * om * dt
+                E[EOM, i] += 0.5 * dt * (mz * iJ - drag * om)
             if not last:
                 # pass 1 of the next step, fused: its half kick and drift
-                moved_next += _kick_drift(E, EI, i, dt, drag, th_next, Lx, Ly, skin2)
+                moved_next += _kick_drift(E, EI, i, dt, drag, th_next, Lx, Ly, skin2, im, iJ)
         acc[AWINT] += wint
         acc[AWEXT] += wext
         acc[ADAMP] += wdrag
