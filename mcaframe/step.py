@@ -93,6 +93,9 @@ fric_fn = _noop_fric
 # <<< configuration
 
 loop = nb.prange if PARALLEL else range
+# no law changes the pair stresses after the pair update: its pass also writes the pair
+# forces, and pass 6 is not compiled
+FORCES_IN_4 = not (PLAST or FRAC)
 
 
 @nb.njit(inline="always")
@@ -135,6 +138,20 @@ def _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im, iJ):
     ddx = _min_image(E[EX, i] - E[EX0, i], Lx)
     ddy = _min_image(E[EY, i] - E[EY0, i], Ly)
     return 1 if ddx * ddx + ddy * ddy > skin2 else 0
+
+
+@nb.njit(inline="always")
+def _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, pmod, S):
+    """Kelvin-Voigt pair dashpot (relaxation time tvisc; P-wave modulus for the normal, 2G for
+    the shear part) of a touching pair over this step's motion (dr, dl): stores its stresses for
+    the force pass and returns the dissipation, trapezoidal like the internal work (last step's
+    dashpot stress at the start of the step, this step's at its end)."""
+    sv = pmod * tvisc * dr * ivd
+    tv = (Gi + Gj) * tvisc * dl * ivd
+    e = S * 0.5 * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
+    PF[PVN, p] = sv
+    PF[PVT, p] = tv
+    return e
 
 
 @nb.njit(inline="always")
@@ -232,8 +249,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             p, side = _adjacent(adj, k)
                             if not _touching(PI, p):
                                 continue
-                            dsab = PF[PSB, p] - PF[PSA, p]
-                            q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
+                            if it != 1:
+                                # (sweep 1 takes q from the predictor, below)
+                                dsab = PF[PSB, p] - PF[PSA, p]
+                                q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
                             if it > 0:
                                 ssrc += E[src, PI[QJ, p] if side == 0 else PI[QI, p]]
                             nb_ += 1
@@ -247,7 +266,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             # neighbours their terms cancel
                             E[dst, i] = kd * c0 * q
                         else:
-                            E[dst, i] = kd * c0 * (q + A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                            # sweep 1 reads the predictor kd c0 q of this element from its
+                            # source buffer (the buffer sweep 0 wrote)
+                            pre = E[src, i] if it == 1 else kd * c0 * q
+                            E[dst, i] = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
                         continue
                     mi = EI[IMAT, i]
                     Gi = MAT[mi, MG]
@@ -293,6 +315,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         e_fric = 0.0
         e_adh = 0.0
         e_rel = 0.0
+        e_damp = 0.0
         for p in loop(P):
             st = PI[QSTATE, p]
             i = PI[QI, p]
@@ -319,6 +342,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 if h1 <= 0.0:
                     PI[QSUB, p] = TOUCHING        # re-contact: elastic branch from zero stress
                     PF[PGAP, p] = 0.0
+                    if tvisc > 0.0:
+                        Ri = E[ERAD, i]
+                        Rj = E[ERAD, j]
+                        dl = PF[PRP, p] * PF[PDPHI, p] - (Ri * (1.0 + PF[PEA, p]) * E[EOM, i]
+                                                          + Rj * (1.0 + PF[PEB, p]) * E[EOM, j]) * dt
+                        e_damp += _dashpot(PF, p, dr, dl, 1.0 / ((Ri + Rj) * dt),
+                                           MAT[EI[IMAT, i], MG], MAT[EI[IMAT, j], MG], tvisc,
+                                           ctrl[C_PMOD], S)
                 elif adh:
                     if SECANT and abs(u1 - u0) > 1e-9 * (u0 + u1) + 1e-300:
                         # piecewise-constant laws (Dugdale): the secant over the step, so
@@ -348,6 +379,18 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 PF[PSB, p] = sig
                 PF[PTA, p] = 0.0
                 PF[PTB, p] = 0.0
+                if FORCES_IN_4:
+                    sbar = sig
+                    tbar = 0.0
+                    if tvisc > 0.0 and PI[QSUB, p] == TOUCHING:
+                        sbar += PF[PVN, p]
+                        tbar = PF[PVT, p]
+                    nx = PF[PNX, p]
+                    ny = PF[PNY, p]
+                    PF[PFX, p] = S * (sbar * nx - tbar * ny)
+                    PF[PFY, p] = S * (sbar * ny + tbar * nx)
+                    PF[PMA, p] = E[ERAD, i] * (1.0 + PF[PEA, p]) * S * tbar
+                    PF[PMB, p] = E[ERAD, j] * (1.0 + PF[PEB, p]) * S * tbar
                 continue
             dsi = E[EDSM, i] if MANY else 0.0
             dsj = E[EDSM, j] if MANY else 0.0
@@ -363,6 +406,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 dea = (sb - sa + k0 * dr + A0 * (dsj - dsi)) * c0
                 deb = dr * invR0 - dea
                 h2Gj = inv2G0
+                ivd = ivd0
             else:
                 mi = EI[IMAT, i]
                 mj = EI[IMAT, j]
@@ -375,6 +419,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 dea = (sb - sa + 2.0 * Gj * dr / Rj + Aj * dsj - Ai * dsi) / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
                 deb = (dr - Ri * dea) / Rj
                 h2Gj = 0.5 / Gj
+                ivd = 1.0 / ((Ri + Rj) * dt)
             sa += 2.0 * Gi * dea + Ai * dsi
             sb += 2.0 * Gj * deb + Aj * dsj
             ea = PF[PEA, p] + dea
@@ -422,6 +467,33 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             PF[PSB, p] = sb
             PF[PTA, p] = ta
             PF[PTB, p] = tb
+            sbar = 0.5 * (sa + sb)
+            tbar = 0.5 * (ta + tb)
+            if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
+                # the pair dashpot, here where this step's motion is at hand; the force pass
+                # adds its stresses to the pair force
+                sv = ctrl[C_PMOD] * tvisc * dr * ivd
+                tv = (Gi + Gj) * tvisc * dl * ivd
+                e_damp += S * 0.5 * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
+                PF[PVN, p] = sv
+                PF[PVT, p] = tv
+                sbar += sv
+                tbar += tv
+            if FORCES_IN_4:
+                if st == BONDED or st == UNBONDED:
+                    # pair force on i and torques on i, j (as in pass 6)
+                    nx = PF[PNX, p]
+                    ny = PF[PNY, p]
+                    PF[PFX, p] = S * (sbar * nx - tbar * ny)
+                    PF[PFY, p] = S * (sbar * ny + tbar * nx)
+                    PF[PMA, p] = qa * S * tbar
+                    PF[PMB, p] = qb * S * tbar
+                else:
+                    PF[PFX, p] = 0.0
+                    PF[PFY, p] = 0.0
+                    PF[PMA, p] = 0.0
+                    PF[PMB, p] = 0.0
+        acc[ADAMP] += e_damp
         acc[ACONT] += e_cont
         acc[AFRIC] += e_fric
         acc[AADH] += e_adh
@@ -532,118 +604,103 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         # ---- 6. plastic scaling of pair halves, fracture, pair forces -------------------
         nbroken = 0
         e_frac = 0.0
-        e_damp = 0.0
-        for p in loop(P):
-            st = PI[QSTATE, p]
-            i = PI[QI, p]
-            j = PI[QJ, p]
-            S = PF[PAREA, p]
-            nx = PF[PNX, p]
-            ny = PF[PNY, p]
-            sa = PF[PSA, p]
-            sb = PF[PSB, p]
-            ta = PF[PTA, p]
-            tb = PF[PTB, p]
-            # written out, not _touching(PI, p): with the helper inlined here the serial
-            # elastic step measured 30 % slower (bench_passes / A-B of the two templates)
-            touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
-            if st != BONDED and st != UNBONDED:
-                PF[PFX, p] = 0.0
-                PF[PFY, p] = 0.0
-                PF[PMA, p] = 0.0
-                PF[PMB, p] = 0.0
-                continue
-            if UNIFORM:
-                Gi = G0
-                Gj = G0
-                Ri = R0
-                Rj = R0
-                ivd = ivd0
-            else:
-                Gi = MAT[EI[IMAT, i], MG]
-                Gj = MAT[EI[IMAT, j], MG]
-                Ri = E[ERAD, i]
-                Rj = E[ERAD, j]
-                ivd = 1.0 / ((Ri + Rj) * dt)
-            changed = False
-            Mi = E[EMSC, i] if PLAST else 1.0
-            Mj = E[EMSC, j] if PLAST else 1.0
-            if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
-                # an element yielded this step: its halves' deviators are scaled (pass 5)
-                changed = True
-                smi = E[ESM, i]
-                smj = E[ESM, j]
-                sa = smi + Mi * (sa - smi)
-                sb = smj + Mj * (sb - smj)
-                ta *= Mi
-                tb *= Mj
-                if st == UNBONDED:
-                    cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
-                    if sa > cap or sb > cap:
-                        sa = min(sa, cap)
-                        sb = min(sb, cap)
-                    la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
-                    lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
-                    ta = math.copysign(min(abs(ta), la), ta)
-                    tb = math.copysign(min(abs(tb), lb), tb)
-            if FRAC and st == BONDED:
-                if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+        if not FORCES_IN_4:
+            for p in loop(P):
+                st = PI[QSTATE, p]
+                i = PI[QI, p]
+                j = PI[QJ, p]
+                S = PF[PAREA, p]
+                nx = PF[PNX, p]
+                ny = PF[PNY, p]
+                sa = PF[PSA, p]
+                sb = PF[PSB, p]
+                ta = PF[PTA, p]
+                tb = PF[PTB, p]
+                # written out, not _touching(PI, p): with the helper inlined here the serial
+                # elastic step measured 30 % slower (bench_passes / A-B of the two templates)
+                touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+                if st != BONDED and st != UNBONDED:
+                    PF[PFX, p] = 0.0
+                    PF[PFY, p] = 0.0
+                    PF[PMA, p] = 0.0
+                    PF[PMB, p] = 0.0
+                    continue
+                if UNIFORM:
+                    Gi = G0
+                    Gj = G0
+                    Ri = R0
+                    Rj = R0
+                else:
+                    Gi = MAT[EI[IMAT, i], MG]
+                    Gj = MAT[EI[IMAT, j], MG]
+                    Ri = E[ERAD, i]
+                    Rj = E[ERAD, j]
+                changed = False
+                Mi = E[EMSC, i] if PLAST else 1.0
+                Mj = E[EMSC, j] if PLAST else 1.0
+                if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
+                    # an element yielded this step: its halves' deviators are scaled (pass 5)
                     changed = True
-                    nbroken += 1
-                    e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
-                    PI[QSTATE, p] = UNBONDED
-                    st = UNBONDED
-                    if sa + sb > 0.0:
-                        # a crack opens: gap from zero, traction of the adhesion law
+                    smi = E[ESM, i]
+                    smj = E[ESM, j]
+                    sa = smi + Mi * (sa - smi)
+                    sb = smj + Mj * (sb - smj)
+                    ta *= Mi
+                    tb *= Mj
+                    if st == UNBONDED:
                         cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
-                        PI[QSUB, p] = OPEN
-                        PF[PGAP, p] = 0.0
-                        sa = cap
-                        sb = cap
-                        ta = 0.0
-                        tb = 0.0
-                    else:
-                        PI[QSUB, p] = TOUCHING
+                        if sa > cap or sb > cap:
+                            sa = min(sa, cap)
+                            sb = min(sb, cap)
                         la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
                         lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
                         ta = math.copysign(min(abs(ta), la), ta)
                         tb = math.copysign(min(abs(tb), lb), tb)
-                    e1 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
-                    e_frac += e0 - e1
-            if changed:
-                PF[PSA, p] = sa
-                PF[PSB, p] = sb
-                PF[PTA, p] = ta
-                PF[PTB, p] = tb
-            sbar = 0.5 * (sa + sb)
-            tbar = 0.5 * (ta + tb)
-            if tvisc > 0.0 and touching:
-                # Kelvin-Voigt pair dashpot, relaxation time tvisc, P-wave modulus
-                rate_n = PF[PDR, p] * ivd
+                if FRAC and st == BONDED:
+                    if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+                        changed = True
+                        nbroken += 1
+                        e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
+                        PI[QSTATE, p] = UNBONDED
+                        st = UNBONDED
+                        if sa + sb > 0.0:
+                            # a crack opens: gap from zero, traction of the adhesion law
+                            cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
+                            PI[QSUB, p] = OPEN
+                            PF[PGAP, p] = 0.0
+                            sa = cap
+                            sb = cap
+                            ta = 0.0
+                            tb = 0.0
+                        else:
+                            PI[QSUB, p] = TOUCHING
+                            la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
+                            lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
+                            ta = math.copysign(min(abs(ta), la), ta)
+                            tb = math.copysign(min(abs(tb), lb), tb)
+                        e1 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
+                        e_frac += e0 - e1
+                if changed:
+                    PF[PSA, p] = sa
+                    PF[PSB, p] = sb
+                    PF[PTA, p] = ta
+                    PF[PTB, p] = tb
+                sbar = 0.5 * (sa + sb)
+                tbar = 0.5 * (ta + tb)
+                if tvisc > 0.0 and touching:
+                    # the pair dashpot's stresses (pass 4)
+                    sbar += PF[PVN, p]
+                    tbar += PF[PVT, p]
+                tx = -ny
+                ty = nx
+                PF[PFX, p] = S * (sbar * nx + tbar * tx)
+                PF[PFY, p] = S * (sbar * ny + tbar * ty)
                 qa = Ri * (1.0 + PF[PEA, p])
                 qb = Rj * (1.0 + PF[PEB, p])
-                dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
-                rate_t = dl * ivd
-                sv = ctrl[C_PMOD] * tvisc * rate_n
-                tv = 2.0 * 0.5 * (Gi + Gj) * tvisc * rate_t
-                # trapezoidal, like the internal work: the force at the start of the step
-                # (last step's dashpot) and at its end, over this step's motion
-                e_damp += S * 0.5 * ((PF[PVN, p] + sv) * PF[PDR, p] + (PF[PVT, p] + tv) * dl)
-                PF[PVN, p] = sv
-                PF[PVT, p] = tv
-                sbar += sv
-                tbar += tv
-            tx = -ny
-            ty = nx
-            PF[PFX, p] = S * (sbar * nx + tbar * tx)
-            PF[PFY, p] = S * (sbar * ny + tbar * ty)
-            qa = Ri * (1.0 + PF[PEA, p])
-            qb = Rj * (1.0 + PF[PEB, p])
-            PF[PMA, p] = qa * S * tbar
-            PF[PMB, p] = qb * S * tbar
-        acc[ABROKEN] += nbroken
-        acc[AFRAC] += e_frac
-        acc[ADAMP] += e_damp
+                PF[PMA, p] = qa * S * tbar
+                PF[PMB, p] = qb * S * tbar
+            acc[ABROKEN] += nbroken
+            acc[AFRAC] += e_frac
         # ---- 7. gather forces, second half kick, reactions, work ------------------------
         # the last step of this call: no drift of the next step
         last = step == nsteps - 1 or moved > 0 or (nbroken > 0 and ctrl[C_STOP_BREAK] > 0.5)
