@@ -75,11 +75,12 @@ class Integrator:
         self.dt = float(dt)
         self.t = 0.0
         self.step = 0
-        # one material and one element size (so one mass and one inertia): the kernel's
-        # constant-coefficient path
+        # one material and one element size (so one mass, one inertia and one face area): the
+        # kernel's constant-coefficient path
         E = system.E
         self.uniform = bool(system.n > 0 and np.all(system.EI[L.IMAT] == 0)
-                            and all(np.all(E[f] == E[f, 0]) for f in (L.ERAD, L.EMASS, L.EJ)))
+                            and all(np.all(E[f] == E[f, 0]) for f in (L.ERAD, L.EMASS, L.EJ))
+                            and np.all(system.PF[L.PAREA] == system.face_area))
         self.kernel = model.kernel(parallel=parallel, uniform=self.uniform)
         system.adh_range = model.adhesion_range()
         system.skin = max(system.skin, 0.1 * system.d)

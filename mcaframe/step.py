@@ -15,13 +15,18 @@ One time step (seed eqs. 1-6; ``shared/reference/mca_formalism.md`` sections 2-8
 4. pair update: the strain increment is split between the halves by force equality (section
    2.1), ``sigma_ij += 2 G de_ij + A dsm_i``, shear split (2.2) with ``tau = 2 G gamma``
    (tensorial gamma; equivalent to the paper's ``tau = G gamma_eng``); unbonded pairs follow the
-   contact rules: compression only, tension up to the adhesion traction, friction limit;
+   contact rules: compression only, tension up to the adhesion traction, friction limit; the
+   pair dashpot; without plasticity and fracture laws, also the pair forces and torques;
 5. element stress tensor (seed eq. 3), mean stress, von Mises stress; plastic return (plasticity
-   law) scaling the element's pair-stress deviators and sigma_zz (Wilkins);
-6. fracture check (fracture law) turning bonds into unbonded pairs; pair forces and torques;
+   law) giving the factor that scales the element's pair-stress deviators and sigma_zz (Wilkins);
+6. with a plasticity or fracture law: the scaling of the yielded elements' halves, the fracture
+   check (fracture law) turning bonds into unbonded pairs, the pair forces and torques;
 7. gather forces per element (CSR, no atomics), second half kick, reactions and work; fused
-   with it, pass 1 of the next step (so a call makes 7 passes per step, plus one drift pass
-   at its start).
+   with it, pass 1 of the next step.  With 2 mean-stress sweeps a step is thus 7 loops (6
+   without plasticity and fracture), plus one drift loop at the start of each call.
+
+(Writing the forces in pass 4 for every scene, and leaving pass 6 only the pairs it changes,
+measured 5 % slower on the asperity scene, so pass 6 keeps them when it runs.)
 
 This module is a template: the block between the ``>>> configuration`` markers names the laws
 and the switches.  ``compose`` writes a copy with that block filled in (one file per law
@@ -195,6 +200,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     im0 = 1.0 / E[EMASS, 0]          # equal masses and inertias (checked by the integrator)
     iJ0 = 1.0 / E[EJ, 0]
     rv0 = R0 * MAT[0, MRHO] * im0    # R_i / volume_i
+    S0 = PF[PAREA, 0] if P > 0 else 0.0   # one face area (checked by the integrator)
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -320,7 +326,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             st = PI[QSTATE, p]
             i = PI[QI, p]
             j = PI[QJ, p]
-            S = PF[PAREA, p]
+            S = S0 if UNIFORM else PF[PAREA, p]
             dr = PF[PDR, p]
             if st == UNBONDED and PI[QSUB, p] == OPEN:
                 # opening branch: the pair holds the adhesion traction of its gap.  The law
@@ -534,7 +540,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 nxx = nx * nx
                 nyy = ny * ny
                 nxy = nx * ny
-                w = rv * PF[PAREA, p]
+                w = S0 if UNIFORM else PF[PAREA, p]
                 sxx += w * (s * nxx - tau * nxy)
                 syy += w * (s * nyy + tau * nxy)
                 sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
@@ -548,7 +554,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         t_s2 += s * s
                         t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
                         t_n += 1
-                        srw = Ri * PF[PAREA, p]
+                        srw = Ri * w
+            sxx *= rv
+            syy *= rv
+            sxy *= rv
             if MANY:
                 E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]
             szz = E[ESZZ, i]
@@ -609,7 +618,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 st = PI[QSTATE, p]
                 i = PI[QI, p]
                 j = PI[QJ, p]
-                S = PF[PAREA, p]
+                S = S0 if UNIFORM else PF[PAREA, p]
                 nx = PF[PNX, p]
                 ny = PF[PNY, p]
                 sa = PF[PSA, p]
@@ -709,10 +718,6 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         moved_next = 0
         wint = 0.0
         wext = 0.0
-        rxf = 0.0
-        ryf = 0.0
-        rxd = 0.0
-        ryd = 0.0
         wdrag = 0.0
         for i in loop(N):
             fx = 0.0
@@ -737,19 +742,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             wy = 0.5 * (E[EFY, i] + fy) * vy * dt
             wint -= wx + wy + 0.5 * (E[EMZ, i] + mz) * om * dt
             bc = EI[IBC, i]
-            g = EI[IGROUP, i]
             if bc & BC_X:
                 wext -= wx
-                if g == FIXED:
-                    rxf -= fx
-                elif g == DRIVEN:
-                    rxd -= fx
             if bc & BC_Y:
                 wext -= wy
-                if g == FIXED:
-                    ryf -= fy
-                elif g == DRIVEN:
-                    ryd -= fy
             if bc & BC_ROT:
                 wext -= 0.5 * (E[EMZ, i] + mz) * om * dt
             E[EFX, i] = fx
@@ -784,13 +780,33 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         acc[AWINT] += wint
         acc[AWEXT] += wext
         acc[ADAMP] += wdrag
-        acc[ARXF] = rxf
-        acc[ARYF] = ryf
-        acc[ARXD] = rxd
-        acc[ARYD] = ryd
         done += 1
         if last:
             break
         moved = moved_next
+    # reactions of the last step (the force the boundary applies), once per call: a serial
+    # sum here instead of four more reductions in every step's gather pass
+    rxf = 0.0
+    ryf = 0.0
+    rxd = 0.0
+    ryd = 0.0
+    for i in range(N):
+        bc = EI[IBC, i]
+        if bc & (BC_X | BC_Y):
+            g = EI[IGROUP, i]
+            if bc & BC_X:
+                if g == FIXED:
+                    rxf -= E[EFX, i]
+                elif g == DRIVEN:
+                    rxd -= E[EFX, i]
+            if bc & BC_Y:
+                if g == FIXED:
+                    ryf -= E[EFY, i]
+                elif g == DRIVEN:
+                    ryd -= E[EFY, i]
+    acc[ARXF] = rxf
+    acc[ARYF] = ryf
+    acc[ARXD] = rxd
+    acc[ARYD] = ryd
     return done
 
