@@ -160,6 +160,18 @@ def _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, pmod, S):
 
 
 @nb.njit(inline="always")
+def _pair_force(PF, p, S, sbar, tbar, qa, qb):
+    """Pair force on element i, S (sbar n + tbar t) with t = (-n_y, n_x), and the torques on
+    i and j (lever arms qa, qb) from the pair's mean normal and shear stresses."""
+    nx = PF[PNX, p]
+    ny = PF[PNY, p]
+    PF[PFX, p] = S * (sbar * nx - tbar * ny)
+    PF[PFY, p] = S * (sbar * ny + tbar * nx)
+    PF[PMA, p] = qa * S * tbar
+    PF[PMB, p] = qb * S * tbar
+
+
+@nb.njit(inline="always")
 def adh_active(bi, bj, ctrl):
     if not ADH:
         return False
@@ -391,12 +403,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     if tvisc > 0.0 and PI[QSUB, p] == TOUCHING:
                         sbar += PF[PVN, p]
                         tbar = PF[PVT, p]
-                    nx = PF[PNX, p]
-                    ny = PF[PNY, p]
-                    PF[PFX, p] = S * (sbar * nx - tbar * ny)
-                    PF[PFY, p] = S * (sbar * ny + tbar * nx)
-                    PF[PMA, p] = E[ERAD, i] * (1.0 + PF[PEA, p]) * S * tbar
-                    PF[PMB, p] = E[ERAD, j] * (1.0 + PF[PEB, p]) * S * tbar
+                    _pair_force(PF, p, S, sbar, tbar, E[ERAD, i] * (1.0 + PF[PEA, p]),
+                                E[ERAD, j] * (1.0 + PF[PEB, p]))
                 continue
             dsi = E[EDSM, i] if MANY else 0.0
             dsj = E[EDSM, j] if MANY else 0.0
@@ -478,22 +486,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
                 # the pair dashpot, here where this step's motion is at hand; the force pass
                 # adds its stresses to the pair force
-                sv = ctrl[C_PMOD] * tvisc * dr * ivd
-                tv = (Gi + Gj) * tvisc * dl * ivd
-                e_damp += S * 0.5 * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
-                PF[PVN, p] = sv
-                PF[PVT, p] = tv
-                sbar += sv
-                tbar += tv
+                e_damp += _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, ctrl[C_PMOD], S)
+                sbar += PF[PVN, p]
+                tbar += PF[PVT, p]
             if FORCES_IN_4:
                 if st == BONDED or st == UNBONDED:
-                    # pair force on i and torques on i, j (as in pass 6)
-                    nx = PF[PNX, p]
-                    ny = PF[PNY, p]
-                    PF[PFX, p] = S * (sbar * nx - tbar * ny)
-                    PF[PFY, p] = S * (sbar * ny + tbar * nx)
-                    PF[PMA, p] = qa * S * tbar
-                    PF[PMB, p] = qb * S * tbar
+                    _pair_force(PF, p, S, sbar, tbar, qa, qb)
                 else:
                     PF[PFX, p] = 0.0
                     PF[PFY, p] = 0.0
@@ -619,8 +617,6 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 i = PI[QI, p]
                 j = PI[QJ, p]
                 S = S0 if UNIFORM else PF[PAREA, p]
-                nx = PF[PNX, p]
-                ny = PF[PNY, p]
                 sa = PF[PSA, p]
                 sb = PF[PSB, p]
                 ta = PF[PTA, p]
@@ -700,14 +696,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     # the pair dashpot's stresses (pass 4)
                     sbar += PF[PVN, p]
                     tbar += PF[PVT, p]
-                tx = -ny
-                ty = nx
-                PF[PFX, p] = S * (sbar * nx + tbar * tx)
-                PF[PFY, p] = S * (sbar * ny + tbar * ty)
-                qa = Ri * (1.0 + PF[PEA, p])
-                qb = Rj * (1.0 + PF[PEB, p])
-                PF[PMA, p] = qa * S * tbar
-                PF[PMB, p] = qb * S * tbar
+                _pair_force(PF, p, S, sbar, tbar, Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]))
             acc[ABROKEN] += nbroken
             acc[AFRAC] += e_frac
         # ---- 7. gather forces, second half kick, reactions, work ------------------------
