@@ -104,6 +104,12 @@ FORCES_IN_4 = not (PLAST or FRAC)
 
 
 @nb.njit(inline="always")
+def _span(ch, n, nch):
+    """Index range [lo, hi) of chunk ch when 0..n-1 is cut into nch chunks."""
+    return ch * n // nch, (ch + 1) * n // nch
+
+
+@nb.njit(inline="always")
 def _adjacent(adj, k):
     """Pair index and side (0: the element is the pair's i, 1: its j) of CSR entry k."""
     p = adj[k]
@@ -213,6 +219,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     iJ0 = 1.0 / E[EJ, 0]
     rv0 = R0 * MAT[0, MRHO] * im0    # R_i / volume_i
     S0 = PF[PAREA, 0] if P > 0 else 0.0   # one face area (checked by the integrator)
+    # every loop over elements or pairs runs as `for ch in loop(nch)` over contiguous chunks,
+    # each a plain serial loop: Numba's parfor lowering of the bare loop bodies ran 25 % slower
+    # on one thread than the serial kernel; the chunked form matches it (benchmarks/README.md)
+    nch = 4 * nb.get_num_threads() if PARALLEL else 1
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -222,281 +232,289 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         # ---- 1. half kick + drift (first step of the call; later steps drift in pass 7) ---
         if step == 0:
             moved = 0
-            for i in loop(N):
-                if UNIFORM:
-                    moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im0, iJ0)
-                else:
-                    moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2,
-                                         1.0 / E[EMASS, i], 1.0 / E[EJ, i])
+            for ch in loop(nch):
+                lo, hi = _span(ch, N, nch)
+                for i in range(lo, hi):
+                    if UNIFORM:
+                        moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im0, iJ0)
+                    else:
+                        moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2,
+                                             1.0 / E[EMASS, i], 1.0 / E[EJ, i])
         # ---- 2. pair kinematics -------------------------------------------------------
-        for p in loop(P):
-            i = PI[QI, p]
-            j = PI[QJ, p]
-            dx = _min_image(E[EX, j] - E[EX, i], Lx)
-            dy = _min_image(E[EY, j] - E[EY, i], Ly)
-            r = math.sqrt(dx * dx + dy * dy)
-            ir = 1.0 / r
-            nx = dx * ir
-            ny = dy * ir
-            ox = PF[PNX, p]
-            oy = PF[PNY, p]
-            cr = ox * ny - oy * nx
-            dt_ = ox * nx + oy * ny
-            if dt_ > 0.9999:
-                # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
-                PF[PDPHI, p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
-            else:
-                PF[PDPHI, p] = math.atan2(cr, dt_)
-            PF[PDR, p] = r - PF[PRP, p]
-            PF[PRP, p] = r
-            PF[PNX, p] = nx
-            PF[PNY, p] = ny
+        for ch in loop(nch):
+            lo, hi = _span(ch, P, nch)
+            for p in range(lo, hi):
+                i = PI[QI, p]
+                j = PI[QJ, p]
+                dx = _min_image(E[EX, j] - E[EX, i], Lx)
+                dy = _min_image(E[EY, j] - E[EY, i], Ly)
+                r = math.sqrt(dx * dx + dy * dy)
+                ir = 1.0 / r
+                nx = dx * ir
+                ny = dy * ir
+                ox = PF[PNX, p]
+                oy = PF[PNY, p]
+                cr = ox * ny - oy * nx
+                dt_ = ox * nx + oy * ny
+                if dt_ > 0.9999:
+                    # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
+                    PF[PDPHI, p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
+                else:
+                    PF[PDPHI, p] = math.atan2(cr, dt_)
+                PF[PDR, p] = r - PF[PRP, p]
+                PF[PRP, p] = r
+                PF[PNX, p] = nx
+                PF[PNY, p] = ny
         # ---- 3. mean-stress increments (block Jacobi, warm start) ---------------------
         if MANY:
             for it in range(n_iter):
                 # ping-pong buffers, arranged so that the last sweep writes EDSM
                 dst = EDSM if (n_iter - 1 - it) % 2 == 0 else EDSMN
                 src = EDSMN if dst == EDSM else EDSM
-                for i in loop(N):
-                    if UNIFORM:
-                        # c, 2G/R and A are constants: sum first, scale once
-                        q = 0.0
-                        ssrc = 0.0
+                for ch in loop(nch):
+                    lo, hi = _span(ch, N, nch)
+                    for i in range(lo, hi):
+                        if UNIFORM:
+                            # c, 2G/R and A are constants: sum first, scale once
+                            q = 0.0
+                            ssrc = 0.0
+                            nb_ = 0
+                            for k in range(off[i], off[i + 1]):
+                                p, side = _adjacent(adj, k)
+                                if not _touching(PI, p):
+                                    continue
+                                if it != 1:
+                                    # (sweep 1 takes q from the predictor, below)
+                                    dsab = PF[PSB, p] - PF[PSA, p]
+                                    q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
+                                if it > 0:
+                                    ssrc += E[src, PI[QJ, p] if side == 0 else PI[QI, p]]
+                                nb_ += 1
+                            nmiss = NC - nb_
+                            kd = kd0
+                            if nmiss > 0:
+                                kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
+                            if it == 0:
+                                # predictor: neighbours assumed to change their mean stress like
+                                # this element (exact for homogeneous deformation); with equal
+                                # neighbours their terms cancel
+                                E[dst, i] = kd * c0 * q
+                            else:
+                                # sweep 1 reads the predictor kd c0 q of this element from its
+                                # source buffer (the buffer sweep 0 wrote)
+                                pre = E[src, i] if it == 1 else kd * c0 * q
+                                E[dst, i] = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                            continue
+                        mi = EI[IMAT, i]
+                        Gi = MAT[mi, MG]
+                        Ai = MAT[mi, MA]
+                        Ki = MAT[mi, MKM]
+                        Ri = E[ERAD, i]
+                        num = 0.0
+                        csum = 0.0
                         nb_ = 0
                         for k in range(off[i], off[i + 1]):
                             p, side = _adjacent(adj, k)
                             if not _touching(PI, p):
                                 continue
-                            if it != 1:
-                                # (sweep 1 takes q from the predictor, below)
-                                dsab = PF[PSB, p] - PF[PSA, p]
-                                q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
-                            if it > 0:
-                                ssrc += E[src, PI[QJ, p] if side == 0 else PI[QI, p]]
+                            if side == 0:
+                                j = PI[QJ, p]
+                                s_own = PF[PSA, p]
+                                s_oth = PF[PSB, p]
+                            else:
+                                j = PI[QI, p]
+                                s_own = PF[PSB, p]
+                                s_oth = PF[PSA, p]
+                            mj = EI[IMAT, j]
+                            Gj = MAT[mj, MG]
+                            Rj = E[ERAD, j]
+                            c = 1.0 / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+                            num += c * (s_oth - s_own + 2.0 * Gj * PF[PDR, p] / Rj)
+                            if it == 0:
+                                # predictor: neighbours assumed to change their mean stress
+                                # like this element (exact for homogeneous deformation)
+                                csum += c * (Ai - MAT[mj, MA])
+                            else:
+                                num += c * MAT[mj, MA] * E[src, j]
+                                csum += c * Ai
                             nb_ += 1
                         nmiss = NC - nb_
-                        kd = kd0
-                        if nmiss > 0:
-                            kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
-                        if it == 0:
-                            # predictor: neighbours assumed to change their mean stress like
-                            # this element (exact for homogeneous deformation); with equal
-                            # neighbours their terms cancel
-                            E[dst, i] = kd * c0 * q
-                        else:
-                            # sweep 1 reads the predictor kd c0 q of this element from its
-                            # source buffer (the buffer sweep 0 wrote)
-                            pre = E[src, i] if it == 1 else kd * c0 * q
-                            E[dst, i] = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
-                        continue
-                    mi = EI[IMAT, i]
-                    Gi = MAT[mi, MG]
-                    Ai = MAT[mi, MA]
-                    Ki = MAT[mi, MKM]
-                    Ri = E[ERAD, i]
-                    num = 0.0
-                    csum = 0.0
-                    nb_ = 0
-                    for k in range(off[i], off[i + 1]):
-                        p, side = _adjacent(adj, k)
-                        if not _touching(PI, p):
-                            continue
-                        if side == 0:
-                            j = PI[QJ, p]
-                            s_own = PF[PSA, p]
-                            s_oth = PF[PSB, p]
-                        else:
-                            j = PI[QI, p]
-                            s_own = PF[PSB, p]
-                            s_oth = PF[PSA, p]
-                        mj = EI[IMAT, j]
-                        Gj = MAT[mj, MG]
-                        Rj = E[ERAD, j]
-                        c = 1.0 / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
-                        num += c * (s_oth - s_own + 2.0 * Gj * PF[PDR, p] / Rj)
-                        if it == 0:
-                            # predictor: neighbours assumed to change their mean stress
-                            # like this element (exact for homogeneous deformation)
-                            csum += c * (Ai - MAT[mj, MA])
-                        else:
-                            num += c * MAT[mj, MA] * E[src, j]
-                            csum += c * Ai
-                        nb_ += 1
-                    nmiss = NC - nb_
-                    if nmiss < 0:
-                        nmiss = 0
-                    D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
-                    kd = Ki / D
-                    E[dst, i] = kd * num / (1.0 + kd * csum)
+                        if nmiss < 0:
+                            nmiss = 0
+                        D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
+                        kd = Ki / D
+                        E[dst, i] = kd * num / (1.0 + kd * csum)
         # ---- 4. pair update: elastic trial + contact rules -----------------------------
         e_cont = 0.0
         e_fric = 0.0
         e_adh = 0.0
         e_rel = 0.0
         e_damp = 0.0
-        for p in loop(P):
-            st = PI[QSTATE, p]
-            i = PI[QI, p]
-            j = PI[QJ, p]
-            S = S0 if UNIFORM else PF[PAREA, p]
-            dr = PF[PDR, p]
-            if st == UNBONDED and PI[QSUB, p] == OPEN:
-                # opening branch: the pair holds the adhesion traction of its gap.  The law
-                # sees the separation of a close-packed face, u = h * 2/sqrt(3) (the pairs
-                # across such a face are inclined at 60 degrees), so that a face has the
-                # law's range, peak traction and work per area.
-                h0 = PF[PGAP, p]
-                h1 = h0 + dr
-                PF[PGAP, p] = h1
-                s_old_a = PF[PSA, p]
-                s_old_b = PF[PSB, p]
-                adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
-                u0 = max(h0, 0.0) * FACE
-                u1 = max(h1, 0.0) * FACE
-                sig = 0.0
-                if adh:
-                    # the law's own work, exact (also on re-contact: the energy returns)
-                    e_adh += S / FACE * (pot_fn(u1, ad_p) - pot_fn(u0, ad_p))
-                if h1 <= 0.0:
-                    PI[QSUB, p] = TOUCHING        # re-contact: elastic branch from zero stress
-                    PF[PGAP, p] = 0.0
-                    if tvisc > 0.0:
-                        Ri = E[ERAD, i]
-                        Rj = E[ERAD, j]
-                        dl = PF[PRP, p] * PF[PDPHI, p] - (Ri * (1.0 + PF[PEA, p]) * E[EOM, i]
-                                                          + Rj * (1.0 + PF[PEB, p]) * E[EOM, j]) * dt
-                        e_damp += _dashpot(PF, p, dr, dl, 1.0 / ((Ri + Rj) * dt),
-                                           MAT[EI[IMAT, i], MG], MAT[EI[IMAT, j], MG], tvisc,
-                                           ctrl[C_PMOD], S)
-                elif adh:
-                    if SECANT and abs(u1 - u0) > 1e-9 * (u0 + u1) + 1e-300:
-                        # piecewise-constant laws (Dugdale): the secant over the step, so
-                        # a step that jumps past the range still does the work sigma_0 delta
-                        sig = (pot_fn(u1, ad_p) - pot_fn(u0, ad_p)) / (u1 - u0)
+        for ch in loop(nch):
+            lo, hi = _span(ch, P, nch)
+            for p in range(lo, hi):
+                st = PI[QSTATE, p]
+                i = PI[QI, p]
+                j = PI[QJ, p]
+                S = S0 if UNIFORM else PF[PAREA, p]
+                dr = PF[PDR, p]
+                if st == UNBONDED and PI[QSUB, p] == OPEN:
+                    # opening branch: the pair holds the adhesion traction of its gap.  The law
+                    # sees the separation of a close-packed face, u = h * 2/sqrt(3) (the pairs
+                    # across such a face are inclined at 60 degrees), so that a face has the
+                    # law's range, peak traction and work per area.
+                    h0 = PF[PGAP, p]
+                    h1 = h0 + dr
+                    PF[PGAP, p] = h1
+                    s_old_a = PF[PSA, p]
+                    s_old_b = PF[PSB, p]
+                    adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
+                    u0 = max(h0, 0.0) * FACE
+                    u1 = max(h1, 0.0) * FACE
+                    sig = 0.0
+                    if adh:
+                        # the law's own work, exact (also on re-contact: the energy returns)
+                        e_adh += S / FACE * (pot_fn(u1, ad_p) - pot_fn(u0, ad_p))
+                    if h1 <= 0.0:
+                        PI[QSUB, p] = TOUCHING        # re-contact: elastic branch from zero stress
+                        PF[PGAP, p] = 0.0
+                        if tvisc > 0.0:
+                            Ri = E[ERAD, i]
+                            Rj = E[ERAD, j]
+                            dl = PF[PRP, p] * PF[PDPHI, p] - (Ri * (1.0 + PF[PEA, p]) * E[EOM, i]
+                                                              + Rj * (1.0 + PF[PEB, p]) * E[EOM, j]) * dt
+                            e_damp += _dashpot(PF, p, dr, dl, 1.0 / ((Ri + Rj) * dt),
+                                               MAT[EI[IMAT, i], MG], MAT[EI[IMAT, j], MG], tvisc,
+                                               ctrl[C_PMOD], S)
+                    elif adh:
+                        if SECANT and abs(u1 - u0) > 1e-9 * (u0 + u1) + 1e-300:
+                            # piecewise-constant laws (Dugdale): the secant over the step, so
+                            # a step that jumps past the range still does the work sigma_0 delta
+                            sig = (pot_fn(u1, ad_p) - pot_fn(u0, ad_p)) / (u1 - u0)
+                        else:
+                            # smooth laws: the traction at the current gap (no lag, no
+                            # negative damping)
+                            sig = trac_fn(u1, ad_p)
+                    # the halves' stress changes with their strains frozen (massless half
+                    # springs): book the change of their elastic energy (release at the end
+                    # of the range), mean-stress term included
+                    Gi = MAT[EI[IMAT, i], MG]
+                    Gj = MAT[EI[IMAT, j], MG]
+                    ki = MAT[EI[IMAT, i], MA] / MAT[EI[IMAT, i], MWP] if MANY else 0.0
+                    kj = MAT[EI[IMAT, j], MA] / MAT[EI[IMAT, j], MWP] if MANY else 0.0
+                    smi = E[ESM, i]
+                    smj = E[ESM, j]
+                    smi2 = smi + MAT[EI[IMAT, i], MWP] * (sig - s_old_a)
+                    smj2 = smj + MAT[EI[IMAT, j], MWP] * (sig - s_old_b)
+                    rel_a = S * E[ERAD, i] / (4.0 * Gi) * (s_old_a * s_old_a - sig * sig
+                                                          - ki * (smi * smi - smi2 * smi2))
+                    rel_b = S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
+                                                          - kj * (smj * smj - smj2 * smj2))
+                    e_rel += rel_a + rel_b
+                    PF[PSA, p] = sig
+                    PF[PSB, p] = sig
+                    PF[PTA, p] = 0.0
+                    PF[PTB, p] = 0.0
+                    if FORCES_IN_4:
+                        sbar = sig
+                        tbar = 0.0
+                        if tvisc > 0.0 and PI[QSUB, p] == TOUCHING:
+                            sbar += PF[PVN, p]
+                            tbar = PF[PVT, p]
+                        _pair_force(PF, p, S, sbar, tbar, E[ERAD, i] * (1.0 + PF[PEA, p]),
+                                    E[ERAD, j] * (1.0 + PF[PEB, p]))
+                    continue
+                dsi = E[EDSM, i] if MANY else 0.0
+                dsj = E[EDSM, j] if MANY else 0.0
+                sa = PF[PSA, p]
+                sb = PF[PSB, p]
+                if UNIFORM:
+                    Gi = G0
+                    Gj = G0
+                    Ai = A0
+                    Aj = A0
+                    Ri = R0
+                    Rj = R0
+                    dea = (sb - sa + k0 * dr + A0 * (dsj - dsi)) * c0
+                    deb = dr * invR0 - dea
+                    h2Gj = inv2G0
+                    ivd = ivd0
+                else:
+                    mi = EI[IMAT, i]
+                    mj = EI[IMAT, j]
+                    Gi = MAT[mi, MG]
+                    Gj = MAT[mj, MG]
+                    Ai = MAT[mi, MA]
+                    Aj = MAT[mj, MA]
+                    Ri = E[ERAD, i]
+                    Rj = E[ERAD, j]
+                    dea = (sb - sa + 2.0 * Gj * dr / Rj + Aj * dsj - Ai * dsi) / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+                    deb = (dr - Ri * dea) / Rj
+                    h2Gj = 0.5 / Gj
+                    ivd = 1.0 / ((Ri + Rj) * dt)
+                sa += 2.0 * Gi * dea + Ai * dsi
+                sb += 2.0 * Gj * deb + Aj * dsj
+                ea = PF[PEA, p] + dea
+                eb = PF[PEB, p] + deb
+                PF[PEA, p] = ea
+                PF[PEB, p] = eb
+                qa = Ri * (1.0 + ea)
+                qb = Rj * (1.0 + eb)
+                dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
+                ta = PF[PTA, p]
+                tb = PF[PTB, p]
+                dga = (qb * (tb - ta) + 2.0 * Gj * dl) / (2.0 * (Gi * qb + Gj * qa))
+                dgb = (ta - tb + 2.0 * Gi * dga) * h2Gj    # equal shear stresses of the halves
+                ta += 2.0 * Gi * dga
+                tb += 2.0 * Gj * dgb
+                if st == UNBONDED:
+                    cap = 0.0
+                    adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
+                    if adh:
+                        cap = trac_fn(0.0, ad_p)
+                    if sa > cap or sb > cap:
+                        # tension beyond the sticking limit: open (gap starts at zero)
+                        vol = S * Ri
+                        e_cont += vol * ((max(sa, cap) ** 2 - cap * cap) / (4.0 * Gi)
+                                             + (max(sb, cap) ** 2 - cap * cap) / (4.0 * Gj)
+                                             + (ta * ta) / (4.0 * Gi) + (tb * tb) / (4.0 * Gj))
+                        PI[QSUB, p] = OPEN
+                        PF[PGAP, p] = 0.0
+                        sa = cap
+                        sb = cap
+                        ta = 0.0
+                        tb = 0.0
                     else:
-                        # smooth laws: the traction at the current gap (no lag, no
-                        # negative damping)
-                        sig = trac_fn(u1, ad_p)
-                # the halves' stress changes with their strains frozen (massless half
-                # springs): book the change of their elastic energy (release at the end
-                # of the range), mean-stress term included
-                Gi = MAT[EI[IMAT, i], MG]
-                Gj = MAT[EI[IMAT, j], MG]
-                ki = MAT[EI[IMAT, i], MA] / MAT[EI[IMAT, i], MWP] if MANY else 0.0
-                kj = MAT[EI[IMAT, j], MA] / MAT[EI[IMAT, j], MWP] if MANY else 0.0
-                smi = E[ESM, i]
-                smj = E[ESM, j]
-                smi2 = smi + MAT[EI[IMAT, i], MWP] * (sig - s_old_a)
-                smj2 = smj + MAT[EI[IMAT, j], MWP] * (sig - s_old_b)
-                rel_a = S * E[ERAD, i] / (4.0 * Gi) * (s_old_a * s_old_a - sig * sig
-                                                      - ki * (smi * smi - smi2 * smi2))
-                rel_b = S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
-                                                      - kj * (smj * smj - smj2 * smj2))
-                e_rel += rel_a + rel_b
-                PF[PSA, p] = sig
-                PF[PSB, p] = sig
-                PF[PTA, p] = 0.0
-                PF[PTB, p] = 0.0
+                        la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
+                        lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
+                        if abs(ta) > la or abs(tb) > lb:
+                            # slip: dissipation = limit stress x slip displacement x area
+                            exa = max(abs(ta) - la, 0.0)
+                            exb = max(abs(tb) - lb, 0.0)
+                            slip = exa * qa / (2.0 * Gi) + exb * qb / (2.0 * Gj)
+                            e_fric += S * 0.5 * (la + lb) * slip
+                            ta = math.copysign(min(abs(ta), la), ta)
+                            tb = math.copysign(min(abs(tb), lb), tb)
+                PF[PSA, p] = sa
+                PF[PSB, p] = sb
+                PF[PTA, p] = ta
+                PF[PTB, p] = tb
+                sbar = 0.5 * (sa + sb)
+                tbar = 0.5 * (ta + tb)
+                if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
+                    # the pair dashpot, here where this step's motion is at hand; the force pass
+                    # adds its stresses to the pair force
+                    e_damp += _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, ctrl[C_PMOD], S)
+                    sbar += PF[PVN, p]
+                    tbar += PF[PVT, p]
                 if FORCES_IN_4:
-                    sbar = sig
-                    tbar = 0.0
-                    if tvisc > 0.0 and PI[QSUB, p] == TOUCHING:
-                        sbar += PF[PVN, p]
-                        tbar = PF[PVT, p]
-                    _pair_force(PF, p, S, sbar, tbar, E[ERAD, i] * (1.0 + PF[PEA, p]),
-                                E[ERAD, j] * (1.0 + PF[PEB, p]))
-                continue
-            dsi = E[EDSM, i] if MANY else 0.0
-            dsj = E[EDSM, j] if MANY else 0.0
-            sa = PF[PSA, p]
-            sb = PF[PSB, p]
-            if UNIFORM:
-                Gi = G0
-                Gj = G0
-                Ai = A0
-                Aj = A0
-                Ri = R0
-                Rj = R0
-                dea = (sb - sa + k0 * dr + A0 * (dsj - dsi)) * c0
-                deb = dr * invR0 - dea
-                h2Gj = inv2G0
-                ivd = ivd0
-            else:
-                mi = EI[IMAT, i]
-                mj = EI[IMAT, j]
-                Gi = MAT[mi, MG]
-                Gj = MAT[mj, MG]
-                Ai = MAT[mi, MA]
-                Aj = MAT[mj, MA]
-                Ri = E[ERAD, i]
-                Rj = E[ERAD, j]
-                dea = (sb - sa + 2.0 * Gj * dr / Rj + Aj * dsj - Ai * dsi) / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
-                deb = (dr - Ri * dea) / Rj
-                h2Gj = 0.5 / Gj
-                ivd = 1.0 / ((Ri + Rj) * dt)
-            sa += 2.0 * Gi * dea + Ai * dsi
-            sb += 2.0 * Gj * deb + Aj * dsj
-            ea = PF[PEA, p] + dea
-            eb = PF[PEB, p] + deb
-            PF[PEA, p] = ea
-            PF[PEB, p] = eb
-            qa = Ri * (1.0 + ea)
-            qb = Rj * (1.0 + eb)
-            dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
-            ta = PF[PTA, p]
-            tb = PF[PTB, p]
-            dga = (qb * (tb - ta) + 2.0 * Gj * dl) / (2.0 * (Gi * qb + Gj * qa))
-            dgb = (ta - tb + 2.0 * Gi * dga) * h2Gj    # equal shear stresses of the halves
-            ta += 2.0 * Gi * dga
-            tb += 2.0 * Gj * dgb
-            if st == UNBONDED:
-                cap = 0.0
-                adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
-                if adh:
-                    cap = trac_fn(0.0, ad_p)
-                if sa > cap or sb > cap:
-                    # tension beyond the sticking limit: open (gap starts at zero)
-                    vol = S * Ri
-                    e_cont += vol * ((max(sa, cap) ** 2 - cap * cap) / (4.0 * Gi)
-                                         + (max(sb, cap) ** 2 - cap * cap) / (4.0 * Gj)
-                                         + (ta * ta) / (4.0 * Gi) + (tb * tb) / (4.0 * Gj))
-                    PI[QSUB, p] = OPEN
-                    PF[PGAP, p] = 0.0
-                    sa = cap
-                    sb = cap
-                    ta = 0.0
-                    tb = 0.0
-                else:
-                    la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
-                    lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
-                    if abs(ta) > la or abs(tb) > lb:
-                        # slip: dissipation = limit stress x slip displacement x area
-                        exa = max(abs(ta) - la, 0.0)
-                        exb = max(abs(tb) - lb, 0.0)
-                        slip = exa * qa / (2.0 * Gi) + exb * qb / (2.0 * Gj)
-                        e_fric += S * 0.5 * (la + lb) * slip
-                        ta = math.copysign(min(abs(ta), la), ta)
-                        tb = math.copysign(min(abs(tb), lb), tb)
-            PF[PSA, p] = sa
-            PF[PSB, p] = sb
-            PF[PTA, p] = ta
-            PF[PTB, p] = tb
-            sbar = 0.5 * (sa + sb)
-            tbar = 0.5 * (ta + tb)
-            if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
-                # the pair dashpot, here where this step's motion is at hand; the force pass
-                # adds its stresses to the pair force
-                e_damp += _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, ctrl[C_PMOD], S)
-                sbar += PF[PVN, p]
-                tbar += PF[PVT, p]
-            if FORCES_IN_4:
-                if st == BONDED or st == UNBONDED:
-                    _pair_force(PF, p, S, sbar, tbar, qa, qb)
-                else:
-                    PF[PFX, p] = 0.0
-                    PF[PFY, p] = 0.0
-                    PF[PMA, p] = 0.0
-                    PF[PMB, p] = 0.0
+                    if st == BONDED or st == UNBONDED:
+                        _pair_force(PF, p, S, sbar, tbar, qa, qb)
+                    else:
+                        PF[PFX, p] = 0.0
+                        PF[PFY, p] = 0.0
+                        PF[PMA, p] = 0.0
+                        PF[PMB, p] = 0.0
         acc[ADAMP] += e_damp
         acc[ACONT] += e_cont
         acc[AFRIC] += e_fric
@@ -504,199 +522,203 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         acc[AREL] += e_rel
         # ---- 5. element stress, mean stress, von Mises, plastic return ------------------
         e_plas = 0.0
-        for i in loop(N):
-            mi = EI[IMAT, i]
-            Gi = MAT[mi, MG]
-            Ri = E[ERAD, i]
-            rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
-            sxx = 0.0
-            syy = 0.0
-            sxy = 0.0
-            ssum = 0.0
-            esum = 0.0
-            nb_ = 0
-            t_s = 0.0      # sums over the halves that the plastic return scales
-            t_s2 = 0.0
-            t_t2 = 0.0
-            t_n = 0
-            srw = 0.0      # S R of this element's halves (equal for all its pairs)
-            for k in range(off[i], off[i + 1]):
-                p, side = _adjacent(adj, k)
-                st = PI[QSTATE, p]
-                if st != BONDED and st != UNBONDED:
-                    continue
-                if side == 0:
-                    s = PF[PSA, p]
-                    tau = PF[PTA, p]
+        for ch in loop(nch):
+            lo, hi = _span(ch, N, nch)
+            for i in range(lo, hi):
+                mi = EI[IMAT, i]
+                Gi = MAT[mi, MG]
+                Ri = E[ERAD, i]
+                rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
+                sxx = 0.0
+                syy = 0.0
+                sxy = 0.0
+                ssum = 0.0
+                esum = 0.0
+                nb_ = 0
+                t_s = 0.0      # sums over the halves that the plastic return scales
+                t_s2 = 0.0
+                t_t2 = 0.0
+                t_n = 0
+                srw = 0.0      # S R of this element's halves (equal for all its pairs)
+                for k in range(off[i], off[i + 1]):
+                    p, side = _adjacent(adj, k)
+                    st = PI[QSTATE, p]
+                    if st != BONDED and st != UNBONDED:
+                        continue
+                    if side == 0:
+                        s = PF[PSA, p]
+                        tau = PF[PTA, p]
+                    else:
+                        s = PF[PSB, p]
+                        tau = PF[PTB, p]
+                    # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the
+                    # products below are even in the sign of n; the tensor is symmetrised
+                    nx = PF[PNX, p]
+                    ny = PF[PNY, p]
+                    nxx = nx * nx
+                    nyy = ny * ny
+                    nxy = nx * ny
+                    w = S0 if UNIFORM else PF[PAREA, p]
+                    sxx += w * (s * nxx - tau * nxy)
+                    syy += w * (s * nyy + tau * nxy)
+                    sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
+                    ssum += s
+                    if st == BONDED or PI[QSUB, p] == TOUCHING:
+                        e_own = PF[PEA, p] if side == 0 else PF[PEB, p]
+                        esum += e_own
+                        nb_ += 1
+                        if PLAST:
+                            t_s += s
+                            t_s2 += s * s
+                            t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
+                            t_n += 1
+                            srw = Ri * w
+                sxx *= rv
+                syy *= rv
+                sxy *= rv
+                if MANY:
+                    E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]
+                szz = E[ESZZ, i]
+                sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
+                m3 = (sxx + syy + szz) / 3.0
+                dxx = sxx - m3
+                dyy = syy - m3
+                dzz = szz - m3
+                seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
+                M = 1.0
+                if PLAST:
+                    ep = E[EEPS, i]
+                    sy = yield_fn(ep, pl_p)
+                    if seq > sy:
+                        # radial return with hardening: seq - 3G dep = sigma_y(ep + dep)
+                        dep = (seq - sy) / (3.0 * Gi + hard_fn(ep, pl_p))
+                        for _ in range(3):   # Newton refinement for nonlinear hardening
+                            f = seq - 3.0 * Gi * dep - yield_fn(ep + dep, pl_p)
+                            dep += f / (3.0 * Gi + hard_fn(ep + dep, pl_p))
+                        if dep < 0.0:
+                            dep = 0.0
+                        snew = seq - 3.0 * Gi * dep
+                        M = snew / seq
+                        # dissipation = drop of the many-body elastic energy (see
+                        # Integrator.elastic_energy) when the halves and sigma_zz are scaled
+                        s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
+                                 + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
+                        szz_new = sm + M * (szz - sm)
+                        # the mean stress changes where the element lacks neighbours
+                        ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
+                        sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
+                        e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
+                                                      + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
+                                                      - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
+                        E[EEPS, i] = ep + dep
+                        E[ESZZ, i] = szz_new
+                        sxx = m3 + M * (sxx - m3)
+                        syy = m3 + M * (syy - m3)
+                        sxy = M * sxy
+                        seq = snew
+                E[EMSC, i] = M
+                E[ESXX, i] = sxx
+                E[ESYY, i] = syy
+                E[ESXY, i] = sxy
+                E[ESM, i] = sm
+                E[ESEQ, i] = seq
+                if nb_ < NC:
+                    ef = (0.5 * NC * sm / MAT[mi, MKM] - esum) / (NC - nb_)
+                    E[EEFREE, i] = min(max(ef, -0.2), 0.2)
                 else:
-                    s = PF[PSB, p]
-                    tau = PF[PTB, p]
-                # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the
-                # products below are even in the sign of n; the tensor is symmetrised
-                nx = PF[PNX, p]
-                ny = PF[PNY, p]
-                nxx = nx * nx
-                nyy = ny * ny
-                nxy = nx * ny
-                w = S0 if UNIFORM else PF[PAREA, p]
-                sxx += w * (s * nxx - tau * nxy)
-                syy += w * (s * nyy + tau * nxy)
-                sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
-                ssum += s
-                if st == BONDED or PI[QSUB, p] == TOUCHING:
-                    e_own = PF[PEA, p] if side == 0 else PF[PEB, p]
-                    esum += e_own
-                    nb_ += 1
-                    if PLAST:
-                        t_s += s
-                        t_s2 += s * s
-                        t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
-                        t_n += 1
-                        srw = Ri * w
-            sxx *= rv
-            syy *= rv
-            sxy *= rv
-            if MANY:
-                E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]
-            szz = E[ESZZ, i]
-            sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
-            m3 = (sxx + syy + szz) / 3.0
-            dxx = sxx - m3
-            dyy = syy - m3
-            dzz = szz - m3
-            seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
-            M = 1.0
-            if PLAST:
-                ep = E[EEPS, i]
-                sy = yield_fn(ep, pl_p)
-                if seq > sy:
-                    # radial return with hardening: seq - 3G dep = sigma_y(ep + dep)
-                    dep = (seq - sy) / (3.0 * Gi + hard_fn(ep, pl_p))
-                    for _ in range(3):   # Newton refinement for nonlinear hardening
-                        f = seq - 3.0 * Gi * dep - yield_fn(ep + dep, pl_p)
-                        dep += f / (3.0 * Gi + hard_fn(ep + dep, pl_p))
-                    if dep < 0.0:
-                        dep = 0.0
-                    snew = seq - 3.0 * Gi * dep
-                    M = snew / seq
-                    # dissipation = drop of the many-body elastic energy (see
-                    # Integrator.elastic_energy) when the halves and sigma_zz are scaled
-                    s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
-                             + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
-                    szz_new = sm + M * (szz - sm)
-                    # the mean stress changes where the element lacks neighbours
-                    ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
-                    sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
-                    e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
-                                                  + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
-                                                  - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
-                    E[EEPS, i] = ep + dep
-                    E[ESZZ, i] = szz_new
-                    sxx = m3 + M * (sxx - m3)
-                    syy = m3 + M * (syy - m3)
-                    sxy = M * sxy
-                    seq = snew
-            E[EMSC, i] = M
-            E[ESXX, i] = sxx
-            E[ESYY, i] = syy
-            E[ESXY, i] = sxy
-            E[ESM, i] = sm
-            E[ESEQ, i] = seq
-            if nb_ < NC:
-                ef = (0.5 * NC * sm / MAT[mi, MKM] - esum) / (NC - nb_)
-                E[EEFREE, i] = min(max(ef, -0.2), 0.2)
-            else:
-                E[EEFREE, i] = 0.0
+                    E[EEFREE, i] = 0.0
         acc[APLAS] += e_plas
         # ---- 6. plastic scaling of pair halves, fracture, pair forces -------------------
         nbroken = 0
         e_frac = 0.0
         if not FORCES_IN_4:
-            for p in loop(P):
-                st = PI[QSTATE, p]
-                i = PI[QI, p]
-                j = PI[QJ, p]
-                S = S0 if UNIFORM else PF[PAREA, p]
-                sa = PF[PSA, p]
-                sb = PF[PSB, p]
-                ta = PF[PTA, p]
-                tb = PF[PTB, p]
-                # written out, not _touching(PI, p): with the helper inlined here the serial
-                # elastic step measured 30 % slower (bench_passes / A-B of the two templates)
-                touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
-                if st != BONDED and st != UNBONDED:
-                    PF[PFX, p] = 0.0
-                    PF[PFY, p] = 0.0
-                    PF[PMA, p] = 0.0
-                    PF[PMB, p] = 0.0
-                    continue
-                if UNIFORM:
-                    Gi = G0
-                    Gj = G0
-                    Ri = R0
-                    Rj = R0
-                else:
-                    Gi = MAT[EI[IMAT, i], MG]
-                    Gj = MAT[EI[IMAT, j], MG]
-                    Ri = E[ERAD, i]
-                    Rj = E[ERAD, j]
-                changed = False
-                Mi = E[EMSC, i] if PLAST else 1.0
-                Mj = E[EMSC, j] if PLAST else 1.0
-                if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
-                    # an element yielded this step: its halves' deviators are scaled (pass 5)
-                    changed = True
-                    smi = E[ESM, i]
-                    smj = E[ESM, j]
-                    sa = smi + Mi * (sa - smi)
-                    sb = smj + Mj * (sb - smj)
-                    ta *= Mi
-                    tb *= Mj
-                    if st == UNBONDED:
-                        cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
-                        if sa > cap or sb > cap:
-                            sa = min(sa, cap)
-                            sb = min(sb, cap)
-                        la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
-                        lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
-                        ta = math.copysign(min(abs(ta), la), ta)
-                        tb = math.copysign(min(abs(tb), lb), tb)
-                if FRAC and st == BONDED:
-                    if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+            for ch in loop(nch):
+                lo, hi = _span(ch, P, nch)
+                for p in range(lo, hi):
+                    st = PI[QSTATE, p]
+                    i = PI[QI, p]
+                    j = PI[QJ, p]
+                    S = S0 if UNIFORM else PF[PAREA, p]
+                    sa = PF[PSA, p]
+                    sb = PF[PSB, p]
+                    ta = PF[PTA, p]
+                    tb = PF[PTB, p]
+                    # written out, not _touching(PI, p): with the helper inlined here the serial
+                    # elastic step measured 30 % slower (bench_passes / A-B of the two templates)
+                    touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+                    if st != BONDED and st != UNBONDED:
+                        PF[PFX, p] = 0.0
+                        PF[PFY, p] = 0.0
+                        PF[PMA, p] = 0.0
+                        PF[PMB, p] = 0.0
+                        continue
+                    if UNIFORM:
+                        Gi = G0
+                        Gj = G0
+                        Ri = R0
+                        Rj = R0
+                    else:
+                        Gi = MAT[EI[IMAT, i], MG]
+                        Gj = MAT[EI[IMAT, j], MG]
+                        Ri = E[ERAD, i]
+                        Rj = E[ERAD, j]
+                    changed = False
+                    Mi = E[EMSC, i] if PLAST else 1.0
+                    Mj = E[EMSC, j] if PLAST else 1.0
+                    if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
+                        # an element yielded this step: its halves' deviators are scaled (pass 5)
                         changed = True
-                        nbroken += 1
-                        e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
-                        PI[QSTATE, p] = UNBONDED
-                        st = UNBONDED
-                        if sa + sb > 0.0:
-                            # a crack opens: gap from zero, traction of the adhesion law
+                        smi = E[ESM, i]
+                        smj = E[ESM, j]
+                        sa = smi + Mi * (sa - smi)
+                        sb = smj + Mj * (sb - smj)
+                        ta *= Mi
+                        tb *= Mj
+                        if st == UNBONDED:
                             cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
-                            PI[QSUB, p] = OPEN
-                            PF[PGAP, p] = 0.0
-                            sa = cap
-                            sb = cap
-                            ta = 0.0
-                            tb = 0.0
-                        else:
-                            PI[QSUB, p] = TOUCHING
+                            if sa > cap or sb > cap:
+                                sa = min(sa, cap)
+                                sb = min(sb, cap)
                             la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
                             lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
                             ta = math.copysign(min(abs(ta), la), ta)
                             tb = math.copysign(min(abs(tb), lb), tb)
-                        e1 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
-                        e_frac += e0 - e1
-                if changed:
-                    PF[PSA, p] = sa
-                    PF[PSB, p] = sb
-                    PF[PTA, p] = ta
-                    PF[PTB, p] = tb
-                sbar = 0.5 * (sa + sb)
-                tbar = 0.5 * (ta + tb)
-                if tvisc > 0.0 and touching:
-                    # the pair dashpot's stresses (pass 4)
-                    sbar += PF[PVN, p]
-                    tbar += PF[PVT, p]
-                _pair_force(PF, p, S, sbar, tbar, Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]))
+                    if FRAC and st == BONDED:
+                        if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+                            changed = True
+                            nbroken += 1
+                            e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
+                            PI[QSTATE, p] = UNBONDED
+                            st = UNBONDED
+                            if sa + sb > 0.0:
+                                # a crack opens: gap from zero, traction of the adhesion law
+                                cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
+                                PI[QSUB, p] = OPEN
+                                PF[PGAP, p] = 0.0
+                                sa = cap
+                                sb = cap
+                                ta = 0.0
+                                tb = 0.0
+                            else:
+                                PI[QSUB, p] = TOUCHING
+                                la = fric_fn(sa, ta, fc_p) if FRIC else 0.0
+                                lb = fric_fn(sb, tb, fc_p) if FRIC else 0.0
+                                ta = math.copysign(min(abs(ta), la), ta)
+                                tb = math.copysign(min(abs(tb), lb), tb)
+                            e1 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
+                            e_frac += e0 - e1
+                    if changed:
+                        PF[PSA, p] = sa
+                        PF[PSB, p] = sb
+                        PF[PTA, p] = ta
+                        PF[PTB, p] = tb
+                    sbar = 0.5 * (sa + sb)
+                    tbar = 0.5 * (ta + tb)
+                    if tvisc > 0.0 and touching:
+                        # the pair dashpot's stresses (pass 4)
+                        sbar += PF[PVN, p]
+                        tbar += PF[PVT, p]
+                    _pair_force(PF, p, S, sbar, tbar, Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]))
             acc[ABROKEN] += nbroken
             acc[AFRAC] += e_frac
         # ---- 7. gather forces, second half kick, reactions, work ------------------------
@@ -708,64 +730,66 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         wint = 0.0
         wext = 0.0
         wdrag = 0.0
-        for i in loop(N):
-            fx = 0.0
-            fy = 0.0
-            mz = 0.0
-            for k in range(off[i], off[i + 1]):
-                p = adj[k]
-                if p >= 0:
-                    fx += PF[PFX, p]
-                    fy += PF[PFY, p]
-                    mz += PF[PMA, p]
+        for ch in loop(nch):
+            lo, hi = _span(ch, N, nch)
+            for i in range(lo, hi):
+                fx = 0.0
+                fy = 0.0
+                mz = 0.0
+                for k in range(off[i], off[i + 1]):
+                    p = adj[k]
+                    if p >= 0:
+                        fx += PF[PFX, p]
+                        fy += PF[PFY, p]
+                        mz += PF[PMA, p]
+                    else:
+                        p = -p - 1
+                        fx -= PF[PFX, p]
+                        fy -= PF[PFY, p]
+                        mz += PF[PMB, p]
+                vx = E[EVX, i]
+                vy = E[EVY, i]
+                om = E[EOM, i]
+                # trapezoidal work of the internal forces over the drift (exact for linear springs)
+                wx = 0.5 * (E[EFX, i] + fx) * vx * dt
+                wy = 0.5 * (E[EFY, i] + fy) * vy * dt
+                wint -= wx + wy + 0.5 * (E[EMZ, i] + mz) * om * dt
+                bc = EI[IBC, i]
+                if bc & BC_X:
+                    wext -= wx
+                if bc & BC_Y:
+                    wext -= wy
+                if bc & BC_ROT:
+                    wext -= 0.5 * (E[EMZ, i] + mz) * om * dt
+                E[EFX, i] = fx
+                E[EFY, i] = fy
+                E[EMZ, i] = mz
+                m = E[EMASS, i]
+                J = E[EJ, i]
+                if UNIFORM:
+                    im = im0
+                    iJ = iJ0
                 else:
-                    p = -p - 1
-                    fx -= PF[PFX, p]
-                    fy -= PF[PFY, p]
-                    mz += PF[PMB, p]
-            vx = E[EVX, i]
-            vy = E[EVY, i]
-            om = E[EOM, i]
-            # trapezoidal work of the internal forces over the drift (exact for linear springs)
-            wx = 0.5 * (E[EFX, i] + fx) * vx * dt
-            wy = 0.5 * (E[EFY, i] + fy) * vy * dt
-            wint -= wx + wy + 0.5 * (E[EMZ, i] + mz) * om * dt
-            bc = EI[IBC, i]
-            if bc & BC_X:
-                wext -= wx
-            if bc & BC_Y:
-                wext -= wy
-            if bc & BC_ROT:
-                wext -= 0.5 * (E[EMZ, i] + mz) * om * dt
-            E[EFX, i] = fx
-            E[EFY, i] = fy
-            E[EMZ, i] = mz
-            m = E[EMASS, i]
-            J = E[EJ, i]
-            if UNIFORM:
-                im = im0
-                iJ = iJ0
-            else:
-                im = 1.0 / m
-                iJ = 1.0 / J
-            if bc & BC_X:
-                E[EVX, i] = E[EBCVX, i] * th_full
-            else:
-                wdrag += drag * m * vx * vx * dt
-                E[EVX, i] += 0.5 * dt * (fx * im - drag * vx)
-            if bc & BC_Y:
-                E[EVY, i] = E[EBCVY, i] * th_full
-            else:
-                wdrag += drag * m * vy * vy * dt
-                E[EVY, i] += 0.5 * dt * (fy * im - drag * vy)
-            if bc & BC_ROT:
-                E[EOM, i] = 0.0
-            else:
-                wdrag += drag * J * om * om * dt
-                E[EOM, i] += 0.5 * dt * (mz * iJ - drag * om)
-            if not last:
-                # pass 1 of the next step, fused: its half kick and drift
-                moved_next += _kick_drift(E, EI, i, dt, drag, th_next, Lx, Ly, skin2, im, iJ)
+                    im = 1.0 / m
+                    iJ = 1.0 / J
+                if bc & BC_X:
+                    E[EVX, i] = E[EBCVX, i] * th_full
+                else:
+                    wdrag += drag * m * vx * vx * dt
+                    E[EVX, i] += 0.5 * dt * (fx * im - drag * vx)
+                if bc & BC_Y:
+                    E[EVY, i] = E[EBCVY, i] * th_full
+                else:
+                    wdrag += drag * m * vy * vy * dt
+                    E[EVY, i] += 0.5 * dt * (fy * im - drag * vy)
+                if bc & BC_ROT:
+                    E[EOM, i] = 0.0
+                else:
+                    wdrag += drag * J * om * om * dt
+                    E[EOM, i] += 0.5 * dt * (mz * iJ - drag * om)
+                if not last:
+                    # pass 1 of the next step, fused: its half kick and drift
+                    moved_next += _kick_drift(E, EI, i, dt, drag, th_next, Lx, Ly, skin2, im, iJ)
         acc[AWINT] += wint
         acc[AWEXT] += wext
         acc[ADAMP] += wdrag
