@@ -25,11 +25,12 @@ import math
 import time as _time
 from typing import Callable
 
+import numba as nb
 import numpy as np
 
 from . import layout as L
 from .errors import UnstableTimeStep
-from .kernel import (C_ADH_INTER, C_DRAG, C_LX, C_LY, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
+from .kernel import (C_ADH_INTER, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
                      C_STOP_BREAK, C_TVISC, N_CTRL)
 from .snapshot import Snapshot
 
@@ -129,6 +130,7 @@ class Integrator:
         s = self.sys
         b0 = self.acc[L.ABROKEN]
         left = int(nsteps)
+        self._set_chunks()
         while left > 0:
             nb0 = self.acc[L.ABROKEN]
             done = self.kernel(left, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
@@ -144,10 +146,15 @@ class Integrator:
             raise FloatingPointError(f"the state became non-finite by step {self.step}")
         return int(self.acc[L.ABROKEN] - b0)
 
+    def _set_chunks(self) -> None:
+        # the parallel kernel cuts each loop into 4 contiguous chunks per thread (step.py)
+        self.ctrl[C_NCH] = 4 * nb.get_num_threads()
+
     def compile(self) -> float:
         """Compile the kernel now (a zero-step call); returns the seconds it took (about 0 when
         this combination of laws was already compiled in this process)."""
         s = self.sys
+        self._set_chunks()
         t0 = _time.perf_counter()
         self.kernel(0, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
                     self.ctrl, *self.model.param_arrays(), self.acc)
@@ -188,7 +195,9 @@ class Integrator:
         s.PF, s.PI = np.ascontiguousarray(PF), np.ascontiguousarray(PI)
         s._csr()
         self.acc[:] = groups["integrator"]["acc"]
-        self.ctrl[:] = groups["integrator"]["ctrl"]
+        saved = np.asarray(groups["integrator"]["ctrl"])
+        n = min(len(saved), N_CTRL)     # (checkpoints from before C_NCH have one entry less)
+        self.ctrl[:n] = saved[:n]
         for f, v in groups.get("law_params", {}).items():
             self.model.params[f] = np.asarray(v, np.float64).copy()
         self.dt = float(meta["dt"])

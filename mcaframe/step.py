@@ -51,8 +51,9 @@ FACE = 2.0 / math.sqrt(3.0)   # face separation per pair opening across a close-
 FIXED, DRIVEN = 1, 2
 
 # control vector (runtime scalars)
-C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK = range(10)
-N_CTRL = 10
+(C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK,
+ C_NCH) = range(11)
+N_CTRL = 11
 
 
 @nb.njit(inline="always")
@@ -103,6 +104,24 @@ loop = nb.prange if PARALLEL else range
 FORCES_IN_4 = not (PLAST or FRAC)
 
 
+# Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
+# access unless it sees that an index is unsigned; LLVM removes them only where it can prove
+# the index >= 0 itself.  Indices read from the state (pair ends, CSR entries, material ids)
+# are therefore cast with _u, and the chunked loop indices, whose sign LLVM cannot see inside
+# a parallel region, clamped with _nonneg (an unsigned loop index there let LLVM vectorise
+# pass 2 into slower gathers: 2.5x slower).  Measured: -12 % per serial step on the scene.
+@nb.njit(inline="always")
+def _u(k):
+    """An index known to be >= 0, as an unsigned integer (no wraparound code)."""
+    return nb.uint64(k)
+
+
+@nb.njit(inline="always")
+def _nonneg(k):
+    """A loop index known to be >= 0, in a form LLVM sees is >= 0 (one select)."""
+    return k if k >= 0 else 0
+
+
 @nb.njit(inline="always")
 def _span(ch, n, nch):
     """Index range [lo, hi) of chunk ch when 0..n-1 is cut into nch chunks."""
@@ -114,8 +133,8 @@ def _adjacent(adj, k):
     """Pair index and side (0: the element is the pair's i, 1: its j) of CSR entry k."""
     p = adj[k]
     if p < 0:
-        return -p - 1, 1
-    return p, 0
+        return _u(-p - 1), 1
+    return _u(p), 0
 
 
 @nb.njit(inline="always")
@@ -222,7 +241,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     # every loop over elements or pairs runs as `for ch in loop(nch)` over contiguous chunks,
     # each a plain serial loop: Numba's parfor lowering of the bare loop bodies ran 25 % slower
     # on one thread than the serial kernel; the chunked form matches it (benchmarks/README.md)
-    nch = 4 * nb.get_num_threads() if PARALLEL else 1
+    # (the chunk count comes in ctrl: nb.get_num_threads() here would stop Numba caching the
+    # kernel on disk)
+    nch = max(int(ctrl[C_NCH]), 1) if PARALLEL else 1
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -235,6 +256,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             for ch in loop(nch):
                 lo, hi = _span(ch, N, nch)
                 for i in range(lo, hi):
+                    i = _nonneg(i)
                     if UNIFORM:
                         moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im0, iJ0)
                     else:
@@ -244,8 +266,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         for ch in loop(nch):
             lo, hi = _span(ch, P, nch)
             for p in range(lo, hi):
-                i = PI[QI, p]
-                j = PI[QJ, p]
+                p = _nonneg(p)
+                i = _u(PI[QI, p])
+                j = _u(PI[QJ, p])
                 dx = _min_image(E[EX, j] - E[EX, i], Lx)
                 dy = _min_image(E[EY, j] - E[EY, i], Ly)
                 r = math.sqrt(dx * dx + dy * dy)
@@ -274,12 +297,13 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 for ch in loop(nch):
                     lo, hi = _span(ch, N, nch)
                     for i in range(lo, hi):
+                        i = _nonneg(i)
                         if UNIFORM:
                             # c, 2G/R and A are constants: sum first, scale once
                             q = 0.0
                             ssrc = 0.0
                             nb_ = 0
-                            for k in range(off[i], off[i + 1]):
+                            for k in range(_u(off[i]), _u(off[i + 1])):
                                 p, side = _adjacent(adj, k)
                                 if not _touching(PI, p):
                                     continue
@@ -288,7 +312,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                     dsab = PF[PSB, p] - PF[PSA, p]
                                     q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
                                 if it > 0:
-                                    ssrc += E[src, PI[QJ, p] if side == 0 else PI[QI, p]]
+                                    ssrc += E[src, _u(PI[QJ, p] if side == 0 else PI[QI, p])]
                                 nb_ += 1
                             nmiss = NC - nb_
                             kd = kd0
@@ -305,7 +329,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                 pre = E[src, i] if it == 1 else kd * c0 * q
                                 E[dst, i] = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
                             continue
-                        mi = EI[IMAT, i]
+                        mi = _u(EI[IMAT, i])
                         Gi = MAT[mi, MG]
                         Ai = MAT[mi, MA]
                         Ki = MAT[mi, MKM]
@@ -313,19 +337,19 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         num = 0.0
                         csum = 0.0
                         nb_ = 0
-                        for k in range(off[i], off[i + 1]):
+                        for k in range(_u(off[i]), _u(off[i + 1])):
                             p, side = _adjacent(adj, k)
                             if not _touching(PI, p):
                                 continue
                             if side == 0:
-                                j = PI[QJ, p]
+                                j = _u(PI[QJ, p])
                                 s_own = PF[PSA, p]
                                 s_oth = PF[PSB, p]
                             else:
-                                j = PI[QI, p]
+                                j = _u(PI[QI, p])
                                 s_own = PF[PSB, p]
                                 s_oth = PF[PSA, p]
-                            mj = EI[IMAT, j]
+                            mj = _u(EI[IMAT, j])
                             Gj = MAT[mj, MG]
                             Rj = E[ERAD, j]
                             c = 1.0 / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
@@ -353,9 +377,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         for ch in loop(nch):
             lo, hi = _span(ch, P, nch)
             for p in range(lo, hi):
+                p = _nonneg(p)
                 st = PI[QSTATE, p]
-                i = PI[QI, p]
-                j = PI[QJ, p]
+                i = _u(PI[QI, p])
+                j = _u(PI[QJ, p])
                 S = S0 if UNIFORM else PF[PAREA, p]
                 dr = PF[PDR, p]
                 if st == UNBONDED and PI[QSUB, p] == OPEN:
@@ -440,8 +465,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     h2Gj = inv2G0
                     ivd = ivd0
                 else:
-                    mi = EI[IMAT, i]
-                    mj = EI[IMAT, j]
+                    mi = _u(EI[IMAT, i])
+                    mj = _u(EI[IMAT, j])
                     Gi = MAT[mi, MG]
                     Gj = MAT[mj, MG]
                     Ai = MAT[mi, MA]
@@ -525,7 +550,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         for ch in loop(nch):
             lo, hi = _span(ch, N, nch)
             for i in range(lo, hi):
-                mi = EI[IMAT, i]
+                i = _nonneg(i)
+                mi = _u(EI[IMAT, i])
                 Gi = MAT[mi, MG]
                 Ri = E[ERAD, i]
                 rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
@@ -540,7 +566,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 t_t2 = 0.0
                 t_n = 0
                 srw = 0.0      # S R of this element's halves (equal for all its pairs)
-                for k in range(off[i], off[i + 1]):
+                for k in range(_u(off[i]), _u(off[i + 1])):
                     p, side = _adjacent(adj, k)
                     st = PI[QSTATE, p]
                     if st != BONDED and st != UNBONDED:
@@ -635,9 +661,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             for ch in loop(nch):
                 lo, hi = _span(ch, P, nch)
                 for p in range(lo, hi):
+                    p = _nonneg(p)
                     st = PI[QSTATE, p]
-                    i = PI[QI, p]
-                    j = PI[QJ, p]
+                    i = _u(PI[QI, p])
+                    j = _u(PI[QJ, p])
                     S = S0 if UNIFORM else PF[PAREA, p]
                     sa = PF[PSA, p]
                     sb = PF[PSB, p]
@@ -733,10 +760,11 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         for ch in loop(nch):
             lo, hi = _span(ch, N, nch)
             for i in range(lo, hi):
+                i = _nonneg(i)
                 fx = 0.0
                 fy = 0.0
                 mz = 0.0
-                for k in range(off[i], off[i + 1]):
+                for k in range(_u(off[i]), _u(off[i + 1])):
                     p = adj[k]
                     if p >= 0:
                         fx += PF[PFX, p]
