@@ -15,6 +15,7 @@ import csv
 import json
 import math
 
+import numba
 import numpy as np
 import pytest
 
@@ -127,7 +128,7 @@ def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
     of the pass the parallel state equals the serial one to 1e-12 relative (the kernels do the
     same arithmetic per element and per pair; only the energy sums are reduced in another
     order), and a parallel run resumed from a mid-run checkpoint matches the uninterrupted
-    parallel run to the same tolerance."""
+    parallel run to the same tolerance; so does the parallel kernel on one thread (other chunks)."""
     from mcaframe.recorders.checkpoint import read_checkpoint
     base = ['scene.sliding_distance="0.02 mm"', 'outputs.checkpoint="ck.h5"', 'run.output_every=100',
             f"laws.adhesion.stress={0.5 * SIGMA_B!r}"]
@@ -135,13 +136,23 @@ def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
     for name, extra in (("serial", ["run.parallel=false"]), ("parallel", ["run.parallel=true"])):
         out[name] = tmp_path / name
         run_recipe(load_recipe(RECIPE, base + extra), out[name], progress=False, quiet=True)
+    # the loops run in 4 chunks per thread: another thread count cuts them differently, and
+    # must give the same state (no chunk reads what another chunk writes in the same pass)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        out["one_thread"] = tmp_path / "one_thread"
+        run_recipe(load_recipe(RECIPE, base + ["run.parallel=true"]), out["one_thread"],
+                   progress=False, quiet=True)
+    finally:
+        numba.set_num_threads(threads)
     half = tmp_path / "resumed"
     run_recipe(load_recipe(RECIPE, base[1:] + ["run.parallel=true", 'scene.sliding_distance="0.01 mm"']),
                half, progress=False, quiet=True)
     run_recipe(load_recipe(RECIPE, base + ["run.parallel=true"]), half, progress=False, quiet=True,
                resume=half / "ck.h5")
     a, ma = read_checkpoint(out["serial"] / "ck.h5")
-    for other in (out["parallel"], half):
+    for other in (out["parallel"], out["one_thread"], half):
         b, mb = read_checkpoint(other / "ck.h5")
         assert ma["integrator"]["step"] == mb["integrator"]["step"]
         for grp in ("elements", "pairs"):
