@@ -128,7 +128,8 @@ def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
     of the pass the parallel state equals the serial one to 1e-12 relative (the kernels do the
     same arithmetic per element and per pair; only the energy sums are reduced in another
     order), and a parallel run resumed from a mid-run checkpoint matches the uninterrupted
-    parallel run to the same tolerance; so does the parallel kernel on one thread (other chunks)."""
+    parallel run to the same tolerance; so does the parallel kernel on one thread (other
+    chunk bounds)."""
     from mcaframe.recorders.checkpoint import read_checkpoint
     base = ['scene.sliding_distance="0.02 mm"', 'outputs.checkpoint="ck.h5"', 'run.output_every=100',
             f"laws.adhesion.stress={0.5 * SIGMA_B!r}"]
@@ -136,8 +137,10 @@ def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
     for name, extra in (("serial", ["run.parallel=false"]), ("parallel", ["run.parallel=true"])):
         out[name] = tmp_path / name
         run_recipe(load_recipe(RECIPE, base + extra), out[name], progress=False, quiet=True)
-    # the loops run in 4 chunks per thread: another thread count cuts them differently, and
-    # must give the same state (no chunk reads what another chunk writes in the same pass)
+    # the loops run in 4 chunks per thread: one thread cuts them into 4 chunks instead of 8,
+    # and the state must be the same, so the chunk bounds cover every element and pair once
+    # (a lost or doubled index would show).  One thread runs the chunks in the serial order,
+    # so this does not probe races; the 2-thread run above does, by chance only
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
     try:
