@@ -1,12 +1,13 @@
 """Wall time of each pass of the MCA step, measured inside the kernel.
 
-    python benchmarks/bench_pass_timer.py [--recipe recipes/asperity_contact.toml]
+    python benchmarks/bench_pass_timer.py [--recipe recipes/asperity_contact.toml | --block 40000]
                                           [--threads 2 | --serial] [--steps 1000] [--rounds 3]
 
 A copy of the step template (``mcaframe/step.py``) gets a ``clock_gettime(CLOCK_MONOTONIC)``
 call (through ctypes) at every ``# ---- k.`` pass marker and at the end of the step; the time
 between two markers is added to a slot of an enlarged control vector.  The scene is the
-recipe's, advanced to mid-run first.  Prints microseconds per step for each pass.  The timer
+recipe's, advanced to mid-run first, or with ``--block N`` the elastic block of
+``bench_core.py`` (about N elements).  Prints microseconds per step for each pass.  The timer
 costs about 0.1 us per pass; the copy is compiled in memory (ctypes pointers stop Numba caching
 it), so the first round includes no compile but the start does (~10 s serial, ~60 s parallel).
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -78,6 +80,10 @@ def instrumented(src: str) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recipe", default="recipes/asperity_contact.toml")
+    ap.add_argument("--block", type=int, default=0,
+                    help="time bench_core's elastic block of about N elements instead")
+    ap.add_argument("--template", default=str(STEP),
+                    help="a modified copy of mcaframe/step.py to time instead (A/B of a change)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--serial", action="store_true")
     ap.add_argument("--steps", type=int, default=1000)
@@ -86,15 +92,23 @@ def main(argv=None):
     par = not args.serial
     if par:
         nb.set_num_threads(args.threads)
-    rec = load_recipe(args.recipe, [f"run.parallel={'true' if par else 'false'}"])
-    scene, it, _ = build(rec)
-    scene.observe(it)
-    it.advance(scene.total_steps(it) // 2)
+    if args.block:
+        sys.path.insert(0, str(Path(__file__).parent))
+        import bench_core
+        it = bench_core.mca_integrator(args.block, {}, par)
+        it.advance(10)
+        what = "elastic block"
+    else:
+        rec = load_recipe(args.recipe, [f"run.parallel={'true' if par else 'false'}"])
+        scene, it, _ = build(rec)
+        scene.observe(it)
+        it.advance(scene.total_steps(it) // 2)
+        what = args.recipe
     m = it.model
     fams = {f: m.functions(f) for f in ("plasticity", "fracture", "adhesion", "friction")}
     adh = m.laws.get("adhesion")
     secant = bool(adh is not None and adh.options.get("secant"))
-    src = K._specialise(instrumented(STEP.read_text()),
+    src = K._specialise(instrumented(Path(args.template).read_text()),
                         K._config(fams, True, par, secant, it.uniform, None, False))
     fns = {role: fams[fam][fname] for fam, role, fname in K._ROLES if fams[fam] is not None}
     tmp = Path(tempfile.mkdtemp(prefix="mcaframe-pass-timer-"))
@@ -105,7 +119,7 @@ def main(argv=None):
     it.ctrl = ctrl
     it.advance(5)
     mode = f"{nb.get_num_threads()} threads" if par else "serial"
-    print(f"{args.recipe}, N = {it.sys.n}, pairs {it.sys.PF.shape[1]}, {mode}; "
+    print(f"{what}, N = {it.sys.n}, pairs {it.sys.PF.shape[1]}, {mode}; "
           f"us per step, pass 1 is the first step of a call only")
     for _ in range(args.rounds):
         ctrl[SLOT:] = 0.0

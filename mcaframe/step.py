@@ -18,7 +18,9 @@ One time step (seed eqs. 1-6; ``shared/reference/mca_formalism.md`` sections 2-8
    contact rules: compression only, tension up to the adhesion traction, friction limit; the
    pair dashpot; without plasticity and fracture laws, also the pair forces and torques;
 5. element stress tensor (seed eq. 3), mean stress, von Mises stress; plastic return (plasticity
-   law) giving the factor that scales the element's pair-stress deviators and sigma_zz (Wilkins);
+   law) giving the factor that scales the element's pair-stress deviators and sigma_zz (Wilkins).
+   Without plasticity, fracture and adhesion laws nothing in the step reads these, and the pass
+   runs on the last step of a call only (``STRESS_EACH_STEP``);
 6. with a plasticity or fracture law: the scaling of the yielded elements' halves, the fracture
    check (fracture law) turning bonds into unbonded pairs, the pair forces and torques;
 7. gather forces per element (CSR, no atomics), second half kick, reactions and work; fused
@@ -102,6 +104,12 @@ loop = nb.prange if PARALLEL else range
 # no law changes the pair stresses after the pair update: its pass also writes the pair
 # forces, and pass 6 is not compiled
 FORCES_IN_4 = not (PLAST or FRAC)
+# a law reads the element stresses during the run (the plastic return, the fracture criterion,
+# the adhesion release energy through the mean stress): pass 5 runs every step.  Otherwise
+# nothing in the step reads them, and pass 5 runs on the last step of a call only, which is
+# when recorders, checkpoints and scenes read them (as LAMMPS tallies per-atom stress only on
+# the steps an output asks for it)
+STRESS_EACH_STEP = PLAST or FRAC or ADH
 
 
 # Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
@@ -215,7 +223,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     Lx = ctrl[C_LX]
     Ly = ctrl[C_LY]
     tr = ctrl[C_RAMP]
-    n_iter = int(ctrl[C_NITER])
+    n_iter = max(int(ctrl[C_NITER]), 1)
     tvisc = ctrl[C_TVISC]
     skin2 = ctrl[C_SKIN2]
     drag = ctrl[C_DRAG]
@@ -322,12 +330,16 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                 # predictor: neighbours assumed to change their mean stress like
                                 # this element (exact for homogeneous deformation); with equal
                                 # neighbours their terms cancel
-                                E[dst, i] = kd * c0 * q
+                                dsm = kd * c0 * q
                             else:
                                 # sweep 1 reads the predictor kd c0 q of this element from its
                                 # source buffer (the buffer sweep 0 wrote)
                                 pre = E[src, i] if it == 1 else kd * c0 * q
-                                E[dst, i] = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                                dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                            E[dst, i] = dsm
+                            if it == n_iter - 1:
+                                # sigma_zz follows the mean-stress increment (plane strain)
+                                E[ESZZ, i] += MAT[0, MZZ] * dsm
                             continue
                         mi = _u(EI[IMAT, i])
                         Gi = MAT[mi, MG]
@@ -367,7 +379,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             nmiss = 0
                         D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
                         kd = Ki / D
-                        E[dst, i] = kd * num / (1.0 + kd * csum)
+                        dsm = kd * num / (1.0 + kd * csum)
+                        E[dst, i] = dsm
+                        if it == n_iter - 1:
+                            E[ESZZ, i] += MAT[mi, MZZ] * dsm
         # ---- 4. pair update: elastic trial + contact rules -----------------------------
         e_cont = 0.0
         e_fric = 0.0
@@ -547,7 +562,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         acc[AREL] += e_rel
         # ---- 5. element stress, mean stress, von Mises, plastic return ------------------
         e_plas = 0.0
-        for ch in loop(nch):
+        # (the step is known to be the call's last here unless a bond breaks in pass 6, which
+        # needs a fracture law, and then this pass runs every step)
+        stress_now = STRESS_EACH_STEP or step == nsteps - 1 or moved > 0
+        for ch in loop(nch if stress_now else 0):
             lo, hi = _span(ch, N, nch)
             for i in range(lo, hi):
                 i = _nonneg(i)
@@ -602,9 +620,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 sxx *= rv
                 syy *= rv
                 sxy *= rv
-                if MANY:
-                    E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]
-                szz = E[ESZZ, i]
+                szz = E[ESZZ, i]     # (its mean-stress increment was added in pass 3)
                 sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
                 m3 = (sxx + syy + szz) / 3.0
                 dxx = sxx - m3
