@@ -110,6 +110,14 @@ FORCES_IN_4 = not (PLAST or FRAC)
 # when recorders, checkpoints and scenes read them (as LAMMPS tallies per-atom stress only on
 # the steps an output asks for it)
 STRESS_EACH_STEP = PLAST or FRAC or ADH
+# Without a plasticity law the two halves of a pair carry equal stresses: the strain split of
+# pass 4 is force equality (sigma_a = sigma_b, tau_a = tau_b after every update, for any two
+# materials), and no other law scales one half alone.  The step then reads and writes the
+# i-half only (rows RSB, RTB are read in place of PSB, PTB), and the j-half rows are copied
+# from it once at the end of a call, so that every reader outside the kernel sees both.
+EQUAL_HALVES = not PLAST
+RSB = PSA if EQUAL_HALVES else PSB
+RTB = PTA if EQUAL_HALVES else PTB
 
 
 # Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
@@ -317,8 +325,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                     continue
                                 if it != 1:
                                     # (sweep 1 takes q from the predictor, below)
-                                    dsab = PF[PSB, p] - PF[PSA, p]
-                                    q += (dsab if side == 0 else -dsab) + k0 * PF[PDR, p]
+                                    q += k0 * PF[PDR, p]
+                                    if not EQUAL_HALVES:
+                                        dsab = PF[PSB, p] - PF[PSA, p]
+                                        q += dsab if side == 0 else -dsab
                                 if it > 0:
                                     ssrc += E[src, _u(PI[QJ, p] if side == 0 else PI[QI, p])]
                                 nb_ += 1
@@ -356,10 +366,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             if side == 0:
                                 j = _u(PI[QJ, p])
                                 s_own = PF[PSA, p]
-                                s_oth = PF[PSB, p]
+                                s_oth = PF[RSB, p]
                             else:
                                 j = _u(PI[QI, p])
-                                s_own = PF[PSB, p]
+                                s_own = PF[RSB, p]
                                 s_oth = PF[PSA, p]
                             mj = _u(EI[IMAT, j])
                             Gj = MAT[mj, MG]
@@ -407,7 +417,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     h1 = h0 + dr
                     PF[PGAP, p] = h1
                     s_old_a = PF[PSA, p]
-                    s_old_b = PF[PSB, p]
+                    s_old_b = PF[RSB, p]
                     adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
                     u0 = max(h0, 0.0) * FACE
                     u1 = max(h1, 0.0) * FACE
@@ -452,9 +462,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                                           - kj * (smj * smj - smj2 * smj2))
                     e_rel += rel_a + rel_b
                     PF[PSA, p] = sig
-                    PF[PSB, p] = sig
                     PF[PTA, p] = 0.0
-                    PF[PTB, p] = 0.0
+                    if not EQUAL_HALVES:
+                        PF[PSB, p] = sig
+                        PF[PTB, p] = 0.0
                     if FORCES_IN_4:
                         sbar = sig
                         tbar = 0.0
@@ -467,7 +478,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 dsi = E[EDSM, i] if MANY else 0.0
                 dsj = E[EDSM, j] if MANY else 0.0
                 sa = PF[PSA, p]
-                sb = PF[PSB, p]
+                sb = PF[RSB, p]
                 if UNIFORM:
                     Gi = G0
                     Gj = G0
@@ -502,11 +513,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 qb = Rj * (1.0 + eb)
                 dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
                 ta = PF[PTA, p]
-                tb = PF[PTB, p]
+                tb = PF[RTB, p]
                 dga = (qb * (tb - ta) + 2.0 * Gj * dl) / (2.0 * (Gi * qb + Gj * qa))
                 dgb = (ta - tb + 2.0 * Gi * dga) * h2Gj    # equal shear stresses of the halves
                 ta += 2.0 * Gi * dga
                 tb += 2.0 * Gj * dgb
+                if EQUAL_HALVES:
+                    sb = sa    # (equal in exact arithmetic; one value, no round-off between them)
+                    tb = ta
                 if st == UNBONDED:
                     cap = 0.0
                     adh = adh_active(EI[IBODY, i], EI[IBODY, j], ctrl)
@@ -536,9 +550,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             ta = math.copysign(min(abs(ta), la), ta)
                             tb = math.copysign(min(abs(tb), lb), tb)
                 PF[PSA, p] = sa
-                PF[PSB, p] = sb
                 PF[PTA, p] = ta
-                PF[PTB, p] = tb
+                if not EQUAL_HALVES:
+                    PF[PSB, p] = sb
+                    PF[PTB, p] = tb
                 sbar = 0.5 * (sa + sb)
                 tbar = 0.5 * (ta + tb)
                 if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
@@ -593,8 +608,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         s = PF[PSA, p]
                         tau = PF[PTA, p]
                     else:
-                        s = PF[PSB, p]
-                        tau = PF[PTB, p]
+                        s = PF[RSB, p]
+                        tau = PF[RTB, p]
                     # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the
                     # products below are even in the sign of n; the tensor is symmetrised
                     nx = PF[PNX, p]
@@ -683,9 +698,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     j = _u(PI[QJ, p])
                     S = S0 if UNIFORM else PF[PAREA, p]
                     sa = PF[PSA, p]
-                    sb = PF[PSB, p]
+                    sb = PF[RSB, p]
                     ta = PF[PTA, p]
-                    tb = PF[PTB, p]
+                    tb = PF[RTB, p]
                     # written out, not _touching(PI, p): with the helper inlined here the serial
                     # elastic step measured 30 % slower (bench_passes / A-B of the two templates)
                     touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
@@ -752,9 +767,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             e_frac += e0 - e1
                     if changed:
                         PF[PSA, p] = sa
-                        PF[PSB, p] = sb
                         PF[PTA, p] = ta
-                        PF[PTB, p] = tb
+                        if not EQUAL_HALVES:
+                            PF[PSB, p] = sb
+                            PF[PTB, p] = tb
                     sbar = 0.5 * (sa + sb)
                     tbar = 0.5 * (ta + tb)
                     if tvisc > 0.0 and touching:
@@ -841,6 +857,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         if last:
             break
         moved = moved_next
+    if EQUAL_HALVES:
+        # the j-halves, equal to the i-halves (see EQUAL_HALVES), for readers outside the step
+        for ch in loop(nch):
+            lo, hi = _span(ch, P, nch)
+            for p in range(lo, hi):
+                p = _nonneg(p)
+                PF[PSB, p] = PF[PSA, p]
+                PF[PTB, p] = PF[PTA, p]
     # reactions of the last step (the force the boundary applies), once per call: a serial
     # sum here instead of four more reductions in every step's gather pass
     rxf = 0.0

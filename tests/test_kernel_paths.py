@@ -87,3 +87,32 @@ def test_chunking_of_a_run_does_not_change_it(make_periodic_strip, make_integrat
             it.advance(chunk)
         out.append(np.concatenate([s.E[L.EX], s.E[L.EY], s.E[L.EVX], s.PF[L.PSA]]))
     np.testing.assert_array_equal(out[0], out[1])
+
+
+def test_a_law_that_never_acts_changes_nothing(make_periodic_strip, make_integrator):
+    """Conformance of the elastic kernel's shortcuts against the kernel with every pass on.
+
+    The elastic kernel computes the element stresses on the last step of a call only, and keeps
+    one copy of the two halves' stresses (force equality makes them equal).  A plasticity law
+    whose yield stress is never reached runs the element-stress pass every step and both halves
+    separately; the physics is the same, so the state after several calls must agree to
+    round-off -- and in the full kernel the halves must be equal to round-off (force equality,
+    the independent expectation behind the shortcut)."""
+    never = {"plasticity": {"law": "wilkins", "yield_stress": 1e15, "hardening_modulus": 0.0}}
+    runs = []
+    for laws in ({}, never):
+        s = make_periodic_strip(16, 12, bottom_rows=2, bottom_mask=7, bottom_v=(2.0, 0.5))
+        it = make_integrator(s, laws, damping=0.1)
+        for n in (1, 37, 200):
+            it.advance(n)
+        runs.append(s)
+    a, b = runs
+    assert a.E[L.ESEQ].max() > 1e6                        # the strip is loaded
+    smax = np.abs(b.PF[L.PSA]).max()
+    np.testing.assert_allclose(b.PF[L.PSB], b.PF[L.PSA], rtol=0, atol=1e-9 * smax)
+    np.testing.assert_allclose(b.PF[L.PTB], b.PF[L.PTA], rtol=0, atol=1e-9 * smax)
+    np.testing.assert_allclose(a.E[L.EX], b.E[L.EX], rtol=0, atol=1e-12 * a.d)
+    for f in (L.ESXX, L.ESYY, L.ESXY, L.ESZZ, L.ESM, L.ESEQ):
+        np.testing.assert_allclose(a.E[f], b.E[f], rtol=0, atol=1e-9 * a.E[L.ESEQ].max())
+    for f in (L.PSA, L.PSB, L.PTA, L.PTB):
+        np.testing.assert_allclose(a.PF[f], b.PF[f], rtol=0, atol=1e-9 * smax)
