@@ -249,6 +249,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     invR0 = 1.0 / R0
     inv2G0 = 0.5 / G0
     kd0 = MAT[0, MKM] / (0.5 * NC)   # K_i / D for an element with all its neighbours
+    w0 = kd0 * c0 * A0               # its corrector weight, and 1 / (1 + NC w0)
+    iw0 = 1.0 / (1.0 + w0 * NC)
     ivd0 = 1.0 / (2.0 * R0 * dt)     # 1 / ((R_i + R_j) dt)
     im0 = 1.0 / E[EMASS, 0]          # equal masses and inertias (checked by the integrator)
     iJ0 = 1.0 / E[EJ, 0]
@@ -317,6 +319,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         if UNIFORM:
                             # c, 2G/R and A are constants: sum first, scale once
                             q = 0.0
+                            qdr = 0.0
                             ssrc = 0.0
                             nb_ = 0
                             for k in range(_u(off[i]), _u(off[i + 1])):
@@ -325,13 +328,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                     continue
                                 if it != 1:
                                     # (sweep 1 takes q from the predictor, below)
-                                    q += k0 * PF[PDR, p]
+                                    qdr += PF[PDR, p]
                                     if not EQUAL_HALVES:
                                         dsab = PF[PSB, p] - PF[PSA, p]
                                         q += dsab if side == 0 else -dsab
                                 if it > 0:
                                     ssrc += E[src, _u(PI[QJ, p] if side == 0 else PI[QI, p])]
                                 nb_ += 1
+                            q += k0 * qdr
                             nmiss = NC - nb_
                             kd = kd0
                             if nmiss > 0:
@@ -345,7 +349,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                 # sweep 1 reads the predictor kd c0 q of this element from its
                                 # source buffer (the buffer sweep 0 wrote)
                                 pre = E[src, i] if it == 1 else kd * c0 * q
-                                dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                                if nmiss == 0:
+                                    dsm = (pre + w0 * ssrc) * iw0
+                                else:
+                                    dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
                             E[dst, i] = dsm
                             if it == n_iter - 1:
                                 # sigma_zz follows the mean-stress increment (plane strain)
