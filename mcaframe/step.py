@@ -354,8 +354,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                 else:
                                     dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
                             E[dst, i] = dsm
-                            if it == n_iter - 1:
-                                # sigma_zz follows the mean-stress increment (plane strain)
+                            if it == n_iter - 1 and not STRESS_EACH_STEP:
+                                # sigma_zz follows the mean-stress increment (plane strain;
+                                # here when pass 5 does not run every step)
                                 E[ESZZ, i] += MAT[0, MZZ] * dsm
                             continue
                         mi = _u(EI[IMAT, i])
@@ -398,7 +399,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         kd = Ki / D
                         dsm = kd * num / (1.0 + kd * csum)
                         E[dst, i] = dsm
-                        if it == n_iter - 1:
+                        if it == n_iter - 1 and not STRESS_EACH_STEP:
                             E[ESZZ, i] += MAT[mi, MZZ] * dsm
         # ---- 4. pair update: elastic trial + contact rules -----------------------------
         e_cont = 0.0
@@ -642,7 +643,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 sxx *= rv
                 syy *= rv
                 sxy *= rv
-                szz = E[ESZZ, i]     # (its mean-stress increment was added in pass 3)
+                if MANY and STRESS_EACH_STEP:
+                    E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]    # (else added in pass 3)
+                szz = E[ESZZ, i]
                 sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
                 m3 = (sxx + syy + szz) / 3.0
                 dxx = sxx - m3
