@@ -310,8 +310,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         if MANY:
             for it in range(n_iter):
                 # ping-pong buffers, arranged so that the last sweep writes EDSM
-                dst = EDSM if (n_iter - 1 - it) % 2 == 0 else EDSMN
-                src = EDSMN if dst == EDSM else EDSM
+                # (unsigned, like the state indices: inside a parallel region LLVM cannot see
+                # that these row numbers are >= 0)
+                dst = _u(EDSM if (n_iter - 1 - it) % 2 == 0 else EDSMN)
+                src = _u(EDSMN if dst == EDSM else EDSM)
                 for ch in loop(nch):
                     lo, hi = _span(ch, N, nch)
                     for i in range(lo, hi):
