@@ -590,112 +590,113 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         # (the step is known to be the call's last here unless a bond breaks in pass 6, which
         # needs a fracture law, and then this pass runs every step)
         stress_now = STRESS_EACH_STEP or step == nsteps - 1 or moved > 0
-        for ch in loop(nch if stress_now else 0):
-            lo, hi = _span(ch, N, nch)
-            for i in range(lo, hi):
-                i = _nonneg(i)
-                mi = _u(EI[IMAT, i])
-                Gi = MAT[mi, MG]
-                Ri = E[ERAD, i]
-                rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
-                sxx = 0.0
-                syy = 0.0
-                sxy = 0.0
-                ssum = 0.0
-                esum = 0.0
-                nb_ = 0
-                t_s = 0.0      # sums over the halves that the plastic return scales
-                t_s2 = 0.0
-                t_t2 = 0.0
-                t_n = 0
-                srw = 0.0      # S R of this element's halves (equal for all its pairs)
-                for k in range(_u(off[i]), _u(off[i + 1])):
-                    p, side = _adjacent(adj, k)
-                    st = PI[QSTATE, p]
-                    if st != BONDED and st != UNBONDED:
-                        continue
-                    if side == 0:
-                        s = PF[PSA, p]
-                        tau = PF[PTA, p]
+        if stress_now:
+            for ch in loop(nch):
+                lo, hi = _span(ch, N, nch)
+                for i in range(lo, hi):
+                    i = _nonneg(i)
+                    mi = _u(EI[IMAT, i])
+                    Gi = MAT[mi, MG]
+                    Ri = E[ERAD, i]
+                    rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
+                    sxx = 0.0
+                    syy = 0.0
+                    sxy = 0.0
+                    ssum = 0.0
+                    esum = 0.0
+                    nb_ = 0
+                    t_s = 0.0      # sums over the halves that the plastic return scales
+                    t_s2 = 0.0
+                    t_t2 = 0.0
+                    t_n = 0
+                    srw = 0.0      # S R of this element's halves (equal for all its pairs)
+                    for k in range(_u(off[i]), _u(off[i + 1])):
+                        p, side = _adjacent(adj, k)
+                        st = PI[QSTATE, p]
+                        if st != BONDED and st != UNBONDED:
+                            continue
+                        if side == 0:
+                            s = PF[PSA, p]
+                            tau = PF[PTA, p]
+                        else:
+                            s = PF[RSB, p]
+                            tau = PF[RTB, p]
+                        # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the
+                        # products below are even in the sign of n; the tensor is symmetrised
+                        nx = PF[PNX, p]
+                        ny = PF[PNY, p]
+                        nxx = nx * nx
+                        nyy = ny * ny
+                        nxy = nx * ny
+                        w = S0 if UNIFORM else PF[PAREA, p]
+                        sxx += w * (s * nxx - tau * nxy)
+                        syy += w * (s * nyy + tau * nxy)
+                        sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
+                        ssum += s
+                        if st == BONDED or PI[QSUB, p] == TOUCHING:
+                            e_own = PF[PEA, p] if side == 0 else PF[PEB, p]
+                            esum += e_own
+                            nb_ += 1
+                            if PLAST:
+                                t_s += s
+                                t_s2 += s * s
+                                t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
+                                t_n += 1
+                                srw = Ri * w
+                    sxx *= rv
+                    syy *= rv
+                    sxy *= rv
+                    if MANY and STRESS_EACH_STEP:
+                        E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]    # (else added in pass 3)
+                    szz = E[ESZZ, i]
+                    sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
+                    m3 = (sxx + syy + szz) / 3.0
+                    dxx = sxx - m3
+                    dyy = syy - m3
+                    dzz = szz - m3
+                    seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
+                    M = 1.0
+                    if PLAST:
+                        ep = E[EEPS, i]
+                        sy = yield_fn(ep, pl_p)
+                        if seq > sy:
+                            # radial return with hardening: seq - 3G dep = sigma_y(ep + dep)
+                            dep = (seq - sy) / (3.0 * Gi + hard_fn(ep, pl_p))
+                            for _ in range(3):   # Newton refinement for nonlinear hardening
+                                f = seq - 3.0 * Gi * dep - yield_fn(ep + dep, pl_p)
+                                dep += f / (3.0 * Gi + hard_fn(ep + dep, pl_p))
+                            if dep < 0.0:
+                                dep = 0.0
+                            snew = seq - 3.0 * Gi * dep
+                            M = snew / seq
+                            # dissipation = drop of the many-body elastic energy (see
+                            # Integrator.elastic_energy) when the halves and sigma_zz are scaled
+                            s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
+                                     + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
+                            szz_new = sm + M * (szz - sm)
+                            # the mean stress changes where the element lacks neighbours
+                            ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
+                            sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
+                            e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
+                                                          + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
+                                                          - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
+                            E[EEPS, i] = ep + dep
+                            E[ESZZ, i] = szz_new
+                            sxx = m3 + M * (sxx - m3)
+                            syy = m3 + M * (syy - m3)
+                            sxy = M * sxy
+                            seq = snew
+                    E[EMSC, i] = M
+                    E[ESXX, i] = sxx
+                    E[ESYY, i] = syy
+                    E[ESXY, i] = sxy
+                    E[ESM, i] = sm
+                    E[ESEQ, i] = seq
+                    if nb_ < NC:
+                        ef = (0.5 * NC * sm / MAT[mi, MKM] - esum) / (NC - nb_)
+                        E[EEFREE, i] = min(max(ef, -0.2), 0.2)
                     else:
-                        s = PF[RSB, p]
-                        tau = PF[RTB, p]
-                    # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the
-                    # products below are even in the sign of n; the tensor is symmetrised
-                    nx = PF[PNX, p]
-                    ny = PF[PNY, p]
-                    nxx = nx * nx
-                    nyy = ny * ny
-                    nxy = nx * ny
-                    w = S0 if UNIFORM else PF[PAREA, p]
-                    sxx += w * (s * nxx - tau * nxy)
-                    syy += w * (s * nyy + tau * nxy)
-                    sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
-                    ssum += s
-                    if st == BONDED or PI[QSUB, p] == TOUCHING:
-                        e_own = PF[PEA, p] if side == 0 else PF[PEB, p]
-                        esum += e_own
-                        nb_ += 1
-                        if PLAST:
-                            t_s += s
-                            t_s2 += s * s
-                            t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
-                            t_n += 1
-                            srw = Ri * w
-                sxx *= rv
-                syy *= rv
-                sxy *= rv
-                if MANY and STRESS_EACH_STEP:
-                    E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]    # (else added in pass 3)
-                szz = E[ESZZ, i]
-                sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
-                m3 = (sxx + syy + szz) / 3.0
-                dxx = sxx - m3
-                dyy = syy - m3
-                dzz = szz - m3
-                seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
-                M = 1.0
-                if PLAST:
-                    ep = E[EEPS, i]
-                    sy = yield_fn(ep, pl_p)
-                    if seq > sy:
-                        # radial return with hardening: seq - 3G dep = sigma_y(ep + dep)
-                        dep = (seq - sy) / (3.0 * Gi + hard_fn(ep, pl_p))
-                        for _ in range(3):   # Newton refinement for nonlinear hardening
-                            f = seq - 3.0 * Gi * dep - yield_fn(ep + dep, pl_p)
-                            dep += f / (3.0 * Gi + hard_fn(ep + dep, pl_p))
-                        if dep < 0.0:
-                            dep = 0.0
-                        snew = seq - 3.0 * Gi * dep
-                        M = snew / seq
-                        # dissipation = drop of the many-body elastic energy (see
-                        # Integrator.elastic_energy) when the halves and sigma_zz are scaled
-                        s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
-                                 + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
-                        szz_new = sm + M * (szz - sm)
-                        # the mean stress changes where the element lacks neighbours
-                        ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
-                        sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
-                        e_plas += srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
-                                                      + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
-                                                      - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
-                        E[EEPS, i] = ep + dep
-                        E[ESZZ, i] = szz_new
-                        sxx = m3 + M * (sxx - m3)
-                        syy = m3 + M * (syy - m3)
-                        sxy = M * sxy
-                        seq = snew
-                E[EMSC, i] = M
-                E[ESXX, i] = sxx
-                E[ESYY, i] = syy
-                E[ESXY, i] = sxy
-                E[ESM, i] = sm
-                E[ESEQ, i] = seq
-                if nb_ < NC:
-                    ef = (0.5 * NC * sm / MAT[mi, MKM] - esum) / (NC - nb_)
-                    E[EEFREE, i] = min(max(ef, -0.2), 0.2)
-                else:
-                    E[EEFREE, i] = 0.0
+                        E[EEFREE, i] = 0.0
         acc[APLAS] += e_plas
         # ---- 6. plastic scaling of pair halves, fracture, pair forces -------------------
         nbroken = 0
