@@ -25,7 +25,9 @@ One time step (seed eqs. 1-6; ``shared/reference/mca_formalism.md`` sections 2-8
    check (fracture law) turning bonds into unbonded pairs, the pair forces and torques;
 7. gather forces per element (CSR, no atomics), second half kick, reactions and work; fused
    with it, pass 1 of the next step.  With 2 mean-stress sweeps a step is thus 7 loops (6
-   without plasticity and fracture), plus one drift loop at the start of each call.
+   without plasticity and fracture; 5 also without adhesion, pass 5 then running on a call's
+   last step only), plus one drift loop at the start of each call.  Without plasticity the
+   pair halves are kept as one copy (``EQUAL_HALVES``), copied to the j-half rows at the end.
 
 (Writing the forces in pass 4 for every scene, and leaving pass 6 only the pairs it changes,
 measured 5 % slower on the asperity scene, so pass 6 keeps them when it runs.)
