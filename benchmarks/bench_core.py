@@ -151,7 +151,7 @@ class Bare:
         self.k = STEEL.G * sysm.face_area / D * 2.0
         self.PFX = np.zeros(len(self.pi))
         self.PFY = np.zeros(len(self.pi))
-        self.off, self.adj = sysm.off, sysm.adj
+        self.off, self.adj = sysm.off, sysm.adj[0]     # row 0: the signed pair entries
         self.dt = dt
         self.n = sysm.n
         self.kernel = make_bare(parallel)

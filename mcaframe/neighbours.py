@@ -136,8 +136,9 @@ def find_pairs(x, y, rc, Lx, Ly):
 
 @nb.njit(cache=True)
 def build_csr(n, pi, pj):
-    """Per-element adjacency into the pair list: ``adj[off[i]:off[i+1]]`` holds ``p`` where ``i``
-    is half *a* of pair ``p`` and ``-p-1`` where it is half *b* (gather, no atomics)."""
+    """Per-element adjacency into the pair list: ``adj[0, off[i]:off[i+1]]`` holds ``p`` where
+    ``i`` is half *a* of pair ``p`` and ``-p-1`` where it is half *b* (gather, no atomics), and
+    ``adj[1, k]`` the element at the other end of that pair."""
     P = pi.shape[0]
     cnt = np.zeros(n + 1, np.int64)
     for p in range(P):
@@ -147,12 +148,14 @@ def build_csr(n, pi, pj):
         cnt[i + 1] += cnt[i]
     off = cnt.copy()
     fill = cnt[:-1].copy()
-    adj = np.empty(2 * P, np.int64)
+    adj = np.empty((2, 2 * P), np.int32)
     for p in range(P):
         a = pi[p]
         b = pj[p]
-        adj[fill[a]] = p
+        adj[0, fill[a]] = p
+        adj[1, fill[a]] = b
         fill[a] += 1
-        adj[fill[b]] = -p - 1
+        adj[0, fill[b]] = -p - 1
+        adj[1, fill[b]] = a
         fill[b] += 1
     return off, adj

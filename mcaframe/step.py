@@ -27,7 +27,8 @@ One time step (seed eqs. 1-6; ``shared/reference/mca_formalism.md`` sections 2-8
    with it, pass 1 of the next step.  With 2 mean-stress sweeps a step is thus 7 loops (6
    without plasticity and fracture; 5 also without adhesion, pass 5 then running on a call's
    last step only), plus one drift loop at the start of each call.  Without plasticity the
-   pair halves are kept as one copy (``EQUAL_HALVES``), copied to the j-half rows at the end.
+   pair halves are kept as one copy (``EQUAL_HALVES``), copied to the j-half rows at the end;
+   when also every pair is bonded (``FASTB``), passes 3 and 4 skip the contact states.
 
 (Writing the forces in pass 4 for every scene, and leaving pass 6 only the pairs it changes,
 measured 5 % slower on the asperity scene, so pass 6 keeps them when it runs.)
@@ -120,6 +121,13 @@ STRESS_EACH_STEP = PLAST or FRAC or ADH
 EQUAL_HALVES = not PLAST
 RSB = PSA if EQUAL_HALVES else PSB
 RTB = PTA if EQUAL_HALVES else PTB
+# A block whose pairs are all bonded (an elastic specimen, a body before contact) needs no
+# contact rules: the sweeps and the pair update then run a branch-free loop without the pair
+# states, and with equal halves the shear split reduces to d(gamma) = dl / (q_a + q_b).  The
+# kernel checks this at the start of a call (``allb``); it holds for the whole call because,
+# without a fracture law, no bond breaks, and unbonded pairs appear only at neighbour rebuilds,
+# which happen between calls.
+FASTB = UNIFORM and EQUAL_HALVES and not FRAC
 
 
 # Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
@@ -149,7 +157,7 @@ def _span(ch, n, nch):
 @nb.njit(inline="always")
 def _adjacent(adj, k):
     """Pair index and side (0: the element is the pair's i, 1: its j) of CSR entry k."""
-    p = adj[k]
+    p = adj[0, k]
     if p < 0:
         return _u(-p - 1), 1
     return _u(p), 0
@@ -254,6 +262,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     w0 = kd0 * c0 * A0               # its corrector weight, and 1 / (1 + NC w0)
     iw0 = 1.0 / (1.0 + w0 * NC)
     ivd0 = 1.0 / (2.0 * R0 * dt)     # 1 / ((R_i + R_j) dt)
+    m0 = E[EMASS, 0]
+    J0 = E[EJ, 0]
     im0 = 1.0 / E[EMASS, 0]          # equal masses and inertias (checked by the integrator)
     iJ0 = 1.0 / E[EJ, 0]
     rv0 = R0 * MAT[0, MRHO] * im0    # R_i / volume_i
@@ -264,6 +274,16 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     # (the chunk count comes in ctrl: nb.get_num_threads() here would stop Numba caching the
     # kernel on disk)
     nch = max(int(ctrl[C_NCH]), 1) if PARALLEL else 1
+    allb = False     # every pair bonded (see FASTB)
+    if FASTB:
+        nbad = 0
+        for ch in loop(nch):
+            lo, hi = _span(ch, P, nch)
+            for p in range(lo, hi):
+                p = _nonneg(p)
+                if PI[QSTATE, p] != BONDED:
+                    nbad += 1
+        allb = nbad == 0
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -318,6 +338,36 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 src = _u(EDSMN if dst == EDSM else EDSM)
                 for ch in loop(nch):
                     lo, hi = _span(ch, N, nch)
+                    if FASTB and allb:
+                        # every pair touches: the uniform sweep below without the state checks
+                        for i in range(lo, hi):
+                            i = _nonneg(i)
+                            kb = _u(off[i])
+                            ke = _u(off[i + 1])
+                            qdr = 0.0
+                            ssrc = 0.0
+                            for k in range(kb, ke):
+                                p, side = _adjacent(adj, k)
+                                if it != 1:
+                                    qdr += PF[PDR, p]
+                                if it > 0:
+                                    ssrc += E[src, _u(adj[1, k])]
+                            nmiss = NC - (ke - kb)
+                            kd = kd0
+                            if nmiss > 0:
+                                kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
+                            if it == 0:
+                                dsm = kd * c0 * (k0 * qdr)
+                            else:
+                                pre = E[src, i] if it == 1 else kd * c0 * (k0 * qdr)
+                                if nmiss == 0:
+                                    dsm = (pre + w0 * ssrc) * iw0
+                                else:
+                                    dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * (ke - kb))
+                            E[dst, i] = dsm
+                            if it == n_iter - 1 and not STRESS_EACH_STEP:
+                                E[ESZZ, i] += MAT[0, MZZ] * dsm
+                        continue
                     for i in range(lo, hi):
                         i = _nonneg(i)
                         if UNIFORM:
@@ -337,7 +387,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                         dsab = PF[PSB, p] - PF[PSA, p]
                                         q += dsab if side == 0 else -dsab
                                 if it > 0:
-                                    ssrc += E[src, _u(PI[QJ, p] if side == 0 else PI[QI, p])]
+                                    ssrc += E[src, _u(adj[1, k])]
                                 nb_ += 1
                             q += k0 * qdr
                             nmiss = NC - nb_
@@ -375,12 +425,11 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             p, side = _adjacent(adj, k)
                             if not _touching(PI, p):
                                 continue
+                            j = _u(adj[1, k])
                             if side == 0:
-                                j = _u(PI[QJ, p])
                                 s_own = PF[PSA, p]
                                 s_oth = PF[RSB, p]
                             else:
-                                j = _u(PI[QI, p])
                                 s_own = PF[RSB, p]
                                 s_oth = PF[PSA, p]
                             mj = _u(EI[IMAT, j])
@@ -413,6 +462,38 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         e_damp = 0.0
         for ch in loop(nch):
             lo, hi = _span(ch, P, nch)
+            if FASTB and allb:
+                # bonded pairs of one material and size, equal halves: the elastic update below
+                # without contact rules (same equations, A = A_i = A_j, G, R constants)
+                for p in range(lo, hi):
+                    p = _nonneg(p)
+                    i = _u(PI[QI, p])
+                    j = _u(PI[QJ, p])
+                    dr = PF[PDR, p]
+                    dsi = E[EDSM, i] if MANY else 0.0
+                    dsj = E[EDSM, j] if MANY else 0.0
+                    dea = (k0 * dr + A0 * (dsj - dsi)) * c0
+                    deb = dr * invR0 - dea
+                    sa = PF[PSA, p] + (2.0 * G0 * dea + A0 * dsi)
+                    ea = PF[PEA, p] + dea
+                    eb = PF[PEB, p] + deb
+                    PF[PEA, p] = ea
+                    PF[PEB, p] = eb
+                    qa = R0 * (1.0 + ea)
+                    qb = R0 * (1.0 + eb)
+                    dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
+                    # equal halves: dga = dgb = dl / (qa + qb)
+                    ta = PF[PTA, p] + 2.0 * G0 * (dl / (qa + qb))
+                    PF[PSA, p] = sa
+                    PF[PTA, p] = ta
+                    sbar = sa
+                    tbar = ta
+                    if tvisc > 0.0:
+                        e_damp += _dashpot(PF, p, dr, dl, ivd0, G0, G0, tvisc, ctrl[C_PMOD], S0)
+                        sbar += PF[PVN, p]
+                        tbar += PF[PVT, p]
+                    _pair_force(PF, p, S0, sbar, tbar, qa, qb)
+                continue
             for p in range(lo, hi):
                 p = _nonneg(p)
                 st = PI[QSTATE, p]
@@ -812,7 +893,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 fy = 0.0
                 mz = 0.0
                 for k in range(_u(off[i]), _u(off[i + 1])):
-                    p = adj[k]
+                    p = adj[0, k]
                     if p >= 0:
                         fx += PF[PFX, p]
                         fy += PF[PFY, p]
@@ -839,12 +920,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 E[EFX, i] = fx
                 E[EFY, i] = fy
                 E[EMZ, i] = mz
-                m = E[EMASS, i]
-                J = E[EJ, i]
                 if UNIFORM:
+                    m = m0
+                    J = J0
                     im = im0
                     iJ = iJ0
                 else:
+                    m = E[EMASS, i]
+                    J = E[EJ, i]
                     im = 1.0 / m
                     iJ = 1.0 / J
                 if bc & BC_X:

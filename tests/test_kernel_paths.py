@@ -57,6 +57,25 @@ def test_general_path_equals_constant_coefficient_path(make_periodic_strip, make
                                atol=1e-10 * np.abs(a.PF[L.PTA]).max())
 
 
+def test_all_bonded_elastic_loop_equals_general_path(make_periodic_strip, make_integrator):
+    """An elastic strip whose pairs are all bonded runs the kernel's branch-free loops (no
+    contact states, constant coefficients, one copy of the halves); the two-material copy runs
+    the general loops.  Same physics: same trajectory and stresses to round-off."""
+    (a, ia), (b, ib) = _pair(make_periodic_strip, make_integrator, {})
+    assert (a.PI[L.QSTATE] == 1).all(), "the strip must be all bonded to take that loop"
+    for n in (1, 299, 300):
+        ia.advance(n)
+        ib.advance(n)
+    smax = np.abs(a.PF[L.PSA]).max()
+    assert a.E[L.ESEQ].max() > 1e6                                 # the strip is loaded
+    np.testing.assert_allclose(b.E[L.EX], a.E[L.EX], rtol=0, atol=1e-12 * a.d)
+    np.testing.assert_allclose(b.E[L.ETH], a.E[L.ETH], rtol=0, atol=1e-12)
+    for f in (L.PSA, L.PSB, L.PTA, L.PTB):
+        np.testing.assert_allclose(b.PF[f], a.PF[f], rtol=0, atol=1e-10 * smax)
+    np.testing.assert_allclose(b.E[L.ESEQ], a.E[L.ESEQ], rtol=0, atol=1e-10 * a.E[L.ESEQ].max())
+    np.testing.assert_allclose(ib.acc[L.ADAMP], ia.acc[L.ADAMP], rtol=1e-9)
+
+
 def test_both_paths_break_the_same_bonds_at_the_same_step(make_periodic_strip, make_integrator):
     """Fracture is a threshold, so after the first breaks round-off differences may flip later
     ones; the first breaking step and its bonds must agree."""
@@ -103,6 +122,8 @@ def test_a_law_that_never_acts_changes_nothing(make_periodic_strip, make_integra
     for laws in ({}, never):
         s = make_periodic_strip(16, 12, bottom_rows=2, bottom_mask=7, bottom_v=(2.0, 0.5))
         it = make_integrator(s, laws, damping=0.1)
+        # all bonded: the elastic kernel takes its branch-free loops (FASTB in step.py)
+        assert (s.PI[L.QSTATE] == 1).all()
         for n in (1, 37, 200):
             it.advance(n)
         runs.append(s)
