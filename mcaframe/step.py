@@ -245,6 +245,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     tvisc = ctrl[C_TVISC]
     skin2 = ctrl[C_SKIN2]
     drag = ctrl[C_DRAG]
+    dragging = drag != 0.0
     done = 0
     if N == 0:
         return nsteps
@@ -268,6 +269,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     iJ0 = 1.0 / E[EJ, 0]
     rv0 = R0 * MAT[0, MRHO] * im0    # R_i / volume_i
     S0 = PF[PAREA, 0] if P > 0 else 0.0   # one face area (checked by the integrator)
+    hS0 = 0.5 * S0
+    cvn0 = ctrl[C_PMOD] * tvisc * ivd0   # the pair dashpot's normal and shear coefficients
+    cvt0 = 2.0 * G0 * tvisc * ivd0
     # every loop over elements or pairs runs as `for ch in loop(nch)` over contiguous chunks,
     # each a plain serial loop: Numba's parfor lowering of the bare loop bodies ran 25 % slower
     # on one thread than the serial kernel; the chunked form matches it (benchmarks/README.md)
@@ -489,9 +493,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     sbar = sa
                     tbar = ta
                     if tvisc > 0.0:
-                        e_damp += _dashpot(PF, p, dr, dl, ivd0, G0, G0, tvisc, ctrl[C_PMOD], S0)
-                        sbar += PF[PVN, p]
-                        tbar += PF[PVT, p]
+                        # _dashpot with its constant factors taken out of the loop
+                        sv = cvn0 * dr
+                        tv = cvt0 * dl
+                        e_damp += hS0 * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
+                        PF[PVN, p] = sv
+                        PF[PVT, p] = tv
+                        sbar += sv
+                        tbar += tv
                     _pair_force(PF, p, S0, sbar, tbar, qa, qb)
                 continue
             for p in range(lo, hi):
@@ -933,17 +942,20 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 if bc & BC_X:
                     E[EVX, i] = E[EBCVX, i] * th_full
                 else:
-                    wdrag += drag * m * vx * vx * dt
+                    if dragging:
+                        wdrag += drag * m * vx * vx * dt
                     E[EVX, i] += 0.5 * dt * (fx * im - drag * vx)
                 if bc & BC_Y:
                     E[EVY, i] = E[EBCVY, i] * th_full
                 else:
-                    wdrag += drag * m * vy * vy * dt
+                    if dragging:
+                        wdrag += drag * m * vy * vy * dt
                     E[EVY, i] += 0.5 * dt * (fy * im - drag * vy)
                 if bc & BC_ROT:
                     E[EOM, i] = 0.0
                 else:
-                    wdrag += drag * J * om * om * dt
+                    if dragging:
+                        wdrag += drag * J * om * om * dt
                     E[EOM, i] += 0.5 * dt * (mz * iJ - drag * om)
                 if not last:
                     # pass 1 of the next step, fused: its half kick and drift
