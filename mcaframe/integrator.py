@@ -30,8 +30,8 @@ import numpy as np
 
 from . import layout as L
 from .errors import UnstableTimeStep
-from .kernel import (C_ADH_INTER, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
-                     C_STOP_BREAK, C_TVISC, N_CTRL)
+from .kernel import (C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP,
+                     C_SKIN2, C_STOP_BREAK, C_TVISC, N_CTRL)
 from .snapshot import Snapshot
 
 DT_LIMIT = 0.5      # stable up to 0.5 d/c_p (hexagonal packing, with rotations)
@@ -133,6 +133,7 @@ class Integrator:
         self._set_chunks()
         while left > 0:
             nb0 = self.acc[L.ABROKEN]
+            self._set_all_bonded()
             done = self.kernel(left, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
                                self.ctrl, *self.model.param_arrays(), self.acc)
             self.step += done
@@ -146,6 +147,12 @@ class Integrator:
             raise FloatingPointError(f"the state became non-finite by step {self.step}")
         return int(self.acc[L.ABROKEN] - b0)
 
+    def _set_all_bonded(self) -> None:
+        # every pair bonded: the kernel may take its branch-free loops for this call (FASTB in
+        # step.py; the pairs change only at rebuilds, between calls, or when a bond breaks,
+        # which needs a fracture law, and with one those loops are not compiled)
+        self.ctrl[C_ALLB] = 1.0 if bool((self.sys.PI[L.QSTATE] == 1).all()) else 0.0
+
     def _set_chunks(self) -> None:
         # the parallel kernel cuts each loop into 4 contiguous chunks per thread (step.py)
         self.ctrl[C_NCH] = 4 * nb.get_num_threads()
@@ -155,6 +162,7 @@ class Integrator:
         this combination of laws was already compiled in this process)."""
         s = self.sys
         self._set_chunks()
+        self._set_all_bonded()
         t0 = _time.perf_counter()
         self.kernel(0, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
                     self.ctrl, *self.model.param_arrays(), self.acc)

@@ -43,8 +43,8 @@ import numba as nb
 from . import layout as _layout
 from . import step as _step
 from .step import (  # noqa: F401  (re-exported: the control vector layout)
-    BONDED, C_ADH_INTER, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2, C_STOP_BREAK,
-    C_TVISC, DRIVEN, FACE, FIXED, N_CTRL, UNBONDED,
+    BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
+    C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, N_CTRL, UNBONDED,
 )
 
 _CACHE: dict = {}

@@ -57,8 +57,8 @@ FIXED, DRIVEN = 1, 2
 
 # control vector (runtime scalars)
 (C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK,
- C_NCH) = range(11)
-N_CTRL = 11
+ C_NCH, C_ALLB) = range(12)
+N_CTRL = 12
 
 
 @nb.njit(inline="always")
@@ -126,7 +126,7 @@ RTB = PTA if EQUAL_HALVES else PTB
 # states, and with equal halves the shear split reduces to d(gamma) = dl / (q_a + q_b).  The
 # kernel checks this at the start of a call (``allb``); it holds for the whole call because,
 # without a fracture law, no bond breaks, and unbonded pairs appear only at neighbour rebuilds,
-# which happen between calls.
+# which happen between calls.  The integrator sets the flag ``ctrl[C_ALLB]`` before each call.
 FASTB = UNIFORM and EQUAL_HALVES and not FRAC
 
 
@@ -278,16 +278,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     # (the chunk count comes in ctrl: nb.get_num_threads() here would stop Numba caching the
     # kernel on disk)
     nch = max(int(ctrl[C_NCH]), 1) if PARALLEL else 1
-    allb = False     # every pair bonded (see FASTB)
-    if FASTB:
-        nbad = 0
-        for ch in loop(nch):
-            lo, hi = _span(ch, P, nch)
-            for p in range(lo, hi):
-                p = _nonneg(p)
-                if PI[QSTATE, p] != BONDED:
-                    nbad += 1
-        allb = nbad == 0
+    # every pair bonded (see FASTB; set by the integrator before each call: a check here
+    # would be one more parallel region, +14 % compile time of the parallel kernel)
+    allb = FASTB and ctrl[C_ALLB] > 0.5
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers

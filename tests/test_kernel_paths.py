@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from mcaframe import layout as L
+from mcaframe.kernel import C_ALLB
 from mcaframe.system import Material
 
 from conftest import STEEL
@@ -66,6 +67,7 @@ def test_all_bonded_elastic_loop_equals_general_path(make_periodic_strip, make_i
     for n in (1, 299, 300):
         ia.advance(n)
         ib.advance(n)
+    assert ia.ctrl[C_ALLB] == 1.0                 # the integrator told the kernel so
     smax = np.abs(a.PF[L.PSA]).max()
     assert a.E[L.ESEQ].max() > 1e6                                 # the strip is loaded
     np.testing.assert_allclose(b.E[L.EX], a.E[L.EX], rtol=0, atol=1e-12 * a.d)
