@@ -211,6 +211,17 @@ def _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, pmod, S):
 
 
 @nb.njit(inline="always")
+def _add_half_strains(PF, p, dea, deb, Ri, Rj):
+    """Add this step's normal strains to the pair's two halves; return their lever arms
+    q = R (1 + eps), which carry the shear force's torque."""
+    ea = PF[PEA, p] + dea
+    eb = PF[PEB, p] + deb
+    PF[PEA, p] = ea
+    PF[PEB, p] = eb
+    return Ri * (1.0 + ea), Rj * (1.0 + eb)
+
+
+@nb.njit(inline="always")
 def _pair_force(PF, p, S, sbar, tbar, qa, qb):
     """Pair force on element i, S (sbar n + tbar t) with t = (-n_y, n_x), and the torques on
     i and j (lever arms qa, qb) from the pair's mean normal and shear stresses."""
@@ -472,12 +483,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     dea = (k0 * dr + A0 * (dsj - dsi)) * c0
                     deb = dr * invR0 - dea
                     sa = PF[PSA, p] + (2.0 * G0 * dea + A0 * dsi)
-                    ea = PF[PEA, p] + dea
-                    eb = PF[PEB, p] + deb
-                    PF[PEA, p] = ea
-                    PF[PEB, p] = eb
-                    qa = R0 * (1.0 + ea)
-                    qb = R0 * (1.0 + eb)
+                    qa, qb = _add_half_strains(PF, p, dea, deb, R0, R0)
                     dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
                     # equal halves: dga = dgb = dl / (qa + qb)
                     ta = PF[PTA, p] + 2.0 * G0 * (dl / (qa + qb))
@@ -600,12 +606,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     ivd = 1.0 / ((Ri + Rj) * dt)
                 sa += 2.0 * Gi * dea + Ai * dsi
                 sb += 2.0 * Gj * deb + Aj * dsj
-                ea = PF[PEA, p] + dea
-                eb = PF[PEB, p] + deb
-                PF[PEA, p] = ea
-                PF[PEB, p] = eb
-                qa = Ri * (1.0 + ea)
-                qb = Rj * (1.0 + eb)
+                qa, qb = _add_half_strains(PF, p, dea, deb, Ri, Rj)
                 dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
                 ta = PF[PTA, p]
                 tb = PF[RTB, p]
