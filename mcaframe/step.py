@@ -122,11 +122,11 @@ EQUAL_HALVES = not PLAST
 RSB = PSA if EQUAL_HALVES else PSB
 RTB = PTA if EQUAL_HALVES else PTB
 # A block whose pairs are all bonded (an elastic specimen, a body before contact) needs no
-# contact rules: the sweeps and the pair update then run a branch-free loop without the pair
-# states, and with equal halves the shear split reduces to d(gamma) = dl / (q_a + q_b).  The
-# kernel checks this at the start of a call (``allb``); it holds for the whole call because,
-# without a fracture law, no bond breaks, and unbonded pairs appear only at neighbour rebuilds,
-# which happen between calls.  The integrator sets the flag ``ctrl[C_ALLB]`` before each call.
+# contact rules: the sweeps skip the pair-state checks, the pair update runs a loop without
+# them, and with equal halves the shear split reduces to d(gamma) = dl / (q_a + q_b).  The
+# integrator sets the flag ``ctrl[C_ALLB]`` (``allb`` here) before each call; it holds for the
+# whole call because, without a fracture law, no bond breaks, and unbonded pairs appear only at
+# neighbour rebuilds, which happen between calls.
 FASTB = UNIFORM and EQUAL_HALVES and not FRAC
 
 
@@ -197,14 +197,15 @@ def _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2, im, iJ):
 
 
 @nb.njit(inline="always")
-def _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, pmod, S):
-    """Kelvin-Voigt pair dashpot (relaxation time tvisc; P-wave modulus for the normal, 2G for
-    the shear part) of a touching pair over this step's motion (dr, dl): stores its stresses for
-    the force pass and returns the dissipation, trapezoidal like the internal work (last step's
-    dashpot stress at the start of the step, this step's at its end)."""
-    sv = pmod * tvisc * dr * ivd
-    tv = (Gi + Gj) * tvisc * dl * ivd
-    e = S * 0.5 * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
+def _dashpot(PF, p, dr, dl, cn, ct, hS):
+    """Kelvin-Voigt pair dashpot of a touching pair over this step's motion (dr, dl):
+    sigma_v = cn dr, tau_v = ct dl with cn = M_p tvisc / ((R_i + R_j) dt) (P-wave modulus) and
+    ct = (G_i + G_j) tvisc / ((R_i + R_j) dt) (relaxation time tvisc); hS = S / 2.  Stores its
+    stresses for the force pass and returns the dissipation, trapezoidal like the internal work
+    (last step's dashpot stress at the start of the step, this step's at its end)."""
+    sv = cn * dr
+    tv = ct * dl
+    e = hS * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
     PF[PVN, p] = sv
     PF[PVT, p] = tv
     return e
@@ -346,36 +347,6 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 src = _u(EDSMN if dst == EDSM else EDSM)
                 for ch in loop(nch):
                     lo, hi = _span(ch, N, nch)
-                    if FASTB and allb:
-                        # every pair touches: the uniform sweep below without the state checks
-                        for i in range(lo, hi):
-                            i = _nonneg(i)
-                            kb = _u(off[i])
-                            ke = _u(off[i + 1])
-                            qdr = 0.0
-                            ssrc = 0.0
-                            for k in range(kb, ke):
-                                p, side = _adjacent(adj, k)
-                                if it != 1:
-                                    qdr += PF[PDR, p]
-                                if it > 0:
-                                    ssrc += E[src, _u(adj[1, k])]
-                            nmiss = NC - (ke - kb)
-                            kd = kd0
-                            if nmiss > 0:
-                                kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
-                            if it == 0:
-                                dsm = kd * c0 * (k0 * qdr)
-                            else:
-                                pre = E[src, i] if it == 1 else kd * c0 * (k0 * qdr)
-                                if nmiss == 0:
-                                    dsm = (pre + w0 * ssrc) * iw0
-                                else:
-                                    dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * (ke - kb))
-                            E[dst, i] = dsm
-                            if it == n_iter - 1 and not STRESS_EACH_STEP:
-                                E[ESZZ, i] += MAT[0, MZZ] * dsm
-                        continue
                     for i in range(lo, hi):
                         i = _nonneg(i)
                         if UNIFORM:
@@ -386,7 +357,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             nb_ = 0
                             for k in range(_u(off[i]), _u(off[i + 1])):
                                 p, side = _adjacent(adj, k)
-                                if not _touching(PI, p):
+                                # (all bonded, see FASTB: every pair touches)
+                                if not (FASTB and allb) and not _touching(PI, p):
                                     continue
                                 if it != 1:
                                     # (sweep 1 takes q from the predictor, below)
@@ -492,14 +464,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     sbar = sa
                     tbar = ta
                     if tvisc > 0.0:
-                        # _dashpot with its constant factors taken out of the loop
-                        sv = cvn0 * dr
-                        tv = cvt0 * dl
-                        e_damp += hS0 * ((PF[PVN, p] + sv) * dr + (PF[PVT, p] + tv) * dl)
-                        PF[PVN, p] = sv
-                        PF[PVT, p] = tv
-                        sbar += sv
-                        tbar += tv
+                        e_damp += _dashpot(PF, p, dr, dl, cvn0, cvt0, hS0)
+                        sbar += PF[PVN, p]
+                        tbar += PF[PVT, p]
                     _pair_force(PF, p, S0, sbar, tbar, qa, qb)
                 continue
             for p in range(lo, hi):
@@ -534,9 +501,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             Rj = E[ERAD, j]
                             dl = PF[PRP, p] * PF[PDPHI, p] - (Ri * (1.0 + PF[PEA, p]) * E[EOM, i]
                                                               + Rj * (1.0 + PF[PEB, p]) * E[EOM, j]) * dt
-                            e_damp += _dashpot(PF, p, dr, dl, 1.0 / ((Ri + Rj) * dt),
-                                               MAT[EI[IMAT, i], MG], MAT[EI[IMAT, j], MG], tvisc,
-                                               ctrl[C_PMOD], S)
+                            ivd = tvisc / ((Ri + Rj) * dt)
+                            e_damp += _dashpot(PF, p, dr, dl, ctrl[C_PMOD] * ivd,
+                                               (MAT[EI[IMAT, i], MG] + MAT[EI[IMAT, j], MG]) * ivd,
+                                               0.5 * S)
                     elif adh:
                         if SECANT and abs(u1 - u0) > 1e-9 * (u0 + u1) + 1e-300:
                             # piecewise-constant laws (Dugdale): the secant over the step, so
@@ -655,7 +623,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
                     # the pair dashpot, here where this step's motion is at hand; the force pass
                     # adds its stresses to the pair force
-                    e_damp += _dashpot(PF, p, dr, dl, ivd, Gi, Gj, tvisc, ctrl[C_PMOD], S)
+                    e_damp += _dashpot(PF, p, dr, dl, ctrl[C_PMOD] * tvisc * ivd,
+                                       (Gi + Gj) * tvisc * ivd, 0.5 * S)
                     sbar += PF[PVN, p]
                     tbar += PF[PVT, p]
                 if FORCES_IN_4:
