@@ -37,12 +37,26 @@ def smooth_velocity(sysm, amp=1.0, periodic=False):
 
 def energy_history(integ, nsteps=10_000, every=100):
     e0 = total_energy(integ)
+    integ.k_start = integ.energies()["kinetic"] - verlet_offset(integ)
     hist, el = [], []
     for _ in range(nsteps // every):
         integ.advance(every)
         hist.append(total_energy(integ))
         el.append(integ.energies()["elastic"])
     return e0, (np.array(hist) - e0) / e0, np.array(el) / e0
+
+
+def verlet_offset(integ):
+    """dt^2/8 sum(|F|^2/m + M^2/J): the work-energy theorem of velocity Verlet.
+
+    The step books the internal forces' work over each drift with the half-step velocity,
+    W = sum_n dt/2 (F_n + F_n+1) v_n+1/2, while the kinetic energy changes by
+    dt/2 (F_n + F_n+1) (v_n + v_n+1)/2 and (v_n + v_n+1)/2 = v_n+1/2 + dt/4 (F_n+1 - F_n)/m; the
+    difference telescopes, so K_end - K_0 = W + offset_end - offset_0 exactly (no damping, drag
+    or prescribed motion)."""
+    E = integ.sys.E
+    return integ.dt ** 2 / 8.0 * float(((E[L.EFX] ** 2 + E[L.EFY] ** 2) / E[L.EMASS]
+                                         + E[L.EMZ] ** 2 / E[L.EJ]).sum())
 
 
 def check_conserved(e0, rel, el, integ, tol=5e-3):
@@ -57,7 +71,10 @@ def check_conserved(e0, rel, el, integ, tol=5e-3):
     e = integ.energies()
     assert e["external_work"] == 0.0
     assert e["damping_dissipation"] == 0.0
-    assert e["balance_residual"] == pytest.approx(-rel[-1] * e0, rel=1e-6, abs=1e-12 * e0)
+    # the work-energy theorem checks a separate accumulator: the internal forces' work (booked
+    # as internal_work = -W) is the kinetic energy gained, to round-off (see verlet_offset)
+    dk = e["kinetic"] - verlet_offset(integ) - integ.k_start
+    assert -e["internal_work"] == pytest.approx(dk, abs=1e-11 * e0)   # measured <= 4e-15
 
 
 @pytest.mark.parametrize("nu,plane", [(0.1, "strain"), (0.28, "strain"), (0.4, "strain"),

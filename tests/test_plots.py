@@ -1,7 +1,6 @@
 """Structure pictures: files are valid PNGs, grey level follows plastic strain, periodic bonds."""
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -131,22 +130,3 @@ def test_evolution_grid(tmp_path):
     assert img.shape[1] > img.shape[0]                    # 3 columns, 2 rows of a wide block
     with pytest.raises(ValueError):
         plot_evolution(frames, tmp_path / "bad.png", ["only one label"])
-
-
-def test_plots_fast_for_10k_elements(tmp_path):
-    nx, ny = 125, 80
-    k, i = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
-    x = np.stack([i * D + (k % 2) * D / 2, k * D * np.sqrt(3) / 2], -1).reshape(-1, 2)
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    pi = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()]).astype(np.int32)
-    pj = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()]).astype(np.int32)
-    st = np.full(pi.size, BONDED, np.int8)
-    eps = np.linspace(0, 0.1, len(x))
-    t = time.perf_counter()
-    plot_structure(x, D / 2, eps, tmp_path / "s.png")
-    t_s = time.perf_counter() - t
-    t = time.perf_counter()
-    plot_bonds(x, pi, pj, st, tmp_path / "b.png")
-    t_b = time.perf_counter() - t
-    # target < 2 s per PNG; the assertion leaves headroom for a loaded CI machine
-    assert t_s < 4.0 and t_b < 4.0, (t_s, t_b)

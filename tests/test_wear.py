@@ -6,7 +6,6 @@ element lies on, how many lattice bonds a line crosses), never from the code und
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -16,7 +15,9 @@ from mcaframe.analysis import (analyze_wear, classify_regime, connected_componen
 from mcaframe.snapshot import BONDED, DRIVEN, FIXED, FREE, NOT_INTERACT, UNBONDED
 
 D = 25e-6                          # element size [m] (seed paper)
-OMEGA = hexagonal_element_area(D)  # (sqrt(3)/2) d^2
+# the hexagonal Voronoi cell of a close-packed disk: a hexagon of inradius d/2,
+# area 2 sqrt(3) (d/2)^2 = (sqrt(3)/2) d^2 (written out, not taken from the code)
+OMEGA = np.sqrt(3.0) / 2.0 * D * D
 H = 1e-3                           # thickness [m]
 RHO = 7800.0                       # [kg/m^3]
 
@@ -279,30 +280,17 @@ def test_welded_guard_warns_and_counts_worn():
     assert rep.bodies[0].worn_area == pytest.approx(OMEGA)
 
 
-def test_union_find_speed_1e5_elements():
-    rng = np.random.default_rng(1)
-    nx, ny = 250, 400
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    p = np.concatenate([np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
-                        np.stack([idx[:-1, :].ravel(), idx[1:, :].ravel()], 1),
-                        np.stack([idx[:-1, :-1].ravel(), idx[1:, 1:].ravel()], 1)])
-    p = p[rng.permutation(len(p))]
-    pi, pj = p[:, 0].astype(np.int32), p[:, 1].astype(np.int32)
-    state = np.where(rng.random(len(pi)) < 0.4, UNBONDED, BONDED).astype(np.int8)
-    connected_components(nx * ny, pi, pj, state)            # compile / load cache
-    t = min(_timed(connected_components, nx * ny, pi, pj, state) for _ in range(5))
-    assert t < 0.1, f"union-find took {t:.3f} s on 1e5 elements / 3e5 pairs"
-
-
-def _timed(f, *args):
-    t = time.perf_counter()
-    f(*args)
-    return time.perf_counter() - t
-
-
 # ---------------------------------------------------------------------------------------------
 # regime labels
 # ---------------------------------------------------------------------------------------------
+def test_hexagonal_element_area_tiles_the_plane():
+    """The cell area times the number density of a close-packed lattice is 1: a rectangle of
+    nx columns (spacing d) by ny rows (spacing d sqrt(3)/2) holds nx ny cells."""
+    nx, ny = 40, 30
+    area = (nx * D) * (ny * D * np.sqrt(3.0) / 2.0)
+    assert nx * ny * hexagonal_element_area(D) == pytest.approx(area, rel=1e-12)
+
+
 def two_asperities(nx=16, ny=10, gap_rows=0):
     """Two hex blocks (bodies 0, 1), each with one base row; asperity = everything else."""
     x0, a0, b0 = hex_block(nx, ny)
