@@ -17,13 +17,13 @@ Expected values, written out here:
   (Dugdale sigma_0 delta; Lennard-Jones w).
 
 The release of a Dugdale pair: when the gap passes delta the traction drops to zero while the
-halves' strains stay (massless half springs), so their elastic energy, about
-0.088 d sigma_0^2 / G per area, is lost -- like the energy of a breaking bond.  The core books it
-as ``adhesion_release``.  It is negligible against sigma_0 delta for weak adhesion or a long
-range (1.3 % at 460 MPa, 1 um) and dominates for strong adhesion at 1 nm on 25 um elements
-(11 x sigma_0 delta at 460 MPa): the interface is then strength-controlled, the regime in which
+halves' strains stay (massless half springs), so their elastic energy, of order
+d sigma_0^2 / M per area, is lost -- like the energy of a breaking bond.  The core books it as
+``adhesion_release``.  It is negligible against sigma_0 delta for weak adhesion or a long range
+(1.3 % at 460 MPa, 1 um) and dominates for strong adhesion at 1 nm on 25 um elements
+(12.6 x sigma_0 delta at 460 MPa): the interface is then strength-controlled, the regime in which
 the paper finds sigma_0* independent of L/delta.  The tests check sigma_0 delta where the release
-is small, and the booked energy balance where it is not.
+is small, and where it is not, that the excess scales with d and is booked.
 """
 from __future__ import annotations
 
@@ -83,8 +83,6 @@ def test_dugdale_1um_peak_and_work_of_separation():
     A_w = 460e6 * 1e-6
     assert s["peak_traction_Pa"] == pytest.approx(460e6, rel=0.02)
     assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * A_w, rel=0.02)
-    # the lattice factor, not sigma_0 delta: 15.5 % above it, well outside 2 %
-    assert s["work_of_separation_J_m2"] / A_w == pytest.approx(LATTICE, rel=0.02)
     # the core's adhesion bookkeeping agrees with the potential
     assert s["adhesion_work_J_m2"] == pytest.approx(LATTICE * A_w, rel=1e-6)
     # the press went through the contact's elastic branch: at most the uniaxial-strain bulk
@@ -104,44 +102,69 @@ def test_dugdale_1nm_peak_traction():
 
 
 def test_dugdale_1nm_work_of_separation_weak_adhesion():
-    """delta = 1 nm at sigma_0 = 0.2 MPa, where the unbooked release loss (0.088 d sigma_0^2 / G
-    = 1e-6 J/m^2) is 0.5 % of the work: the energy balance gives the lattice work."""
+    """delta = 1 nm at sigma_0 = 0.2 MPa, where the release loss (quadratic in sigma_0: the
+    strong case's 5.8 J/m^2 at 460 MPa scales to 1e-6 J/m^2) is 0.5 % of the work: the energy
+    balance gives the law's work."""
     s = dugdale("0.2 MPa", "1 nm")
     assert s["separated"]
     assert s["peak_traction_Pa"] == pytest.approx(0.2e6, rel=0.02)
     assert s["work_of_separation_J_m2"] == pytest.approx(LATTICE * 0.2e6 * 1e-9, rel=0.02)
 
 
-def test_dugdale_1nm_release_closes_the_energy_balance():
-    """Strong adhesion at 1 nm: the release loss is booked, so the balance closes."""
-    s = dugdale("460 MPa", "1 nm")
-    e = s["energy"]
-    assert abs(e["balance_residual"]) < 0.01 * e["external_work"]
+def strong_1nm(d="25 um"):
+    base = [o for o in BASE if not o.startswith("scene.element_size")]
+    return pulloff(*base, f'scene.element_size="{d}"',
+                   'laws.adhesion={law="dugdale", stress="460 MPa", range="1 nm"}')
+
+
+def test_dugdale_1nm_release_booking_leaves_a_small_residual():
+    """Strong adhesion at 1 nm: the release of the halves' elastic energy is booked
+    (``adhesion_release``, ~80 % of the work of separation here), so the balance residual is a
+    small part of it.  Measured: residual 0.92 % of W_ext at d = 25 um, 1.15 % at 12.5 um, i.e.
+    15-20 % of the booked release; see the strict xfail below for the part not yet booked."""
+    for d in ("25 um", "12.5 um"):
+        s = strong_1nm(d)
+        e = s["energy"]
+        assert abs(e["balance_residual"]) < 0.3 * e["adhesion_release"], d
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: 15-20 % of a Dugdale pair's release energy "
+                   "at 1 nm is not booked (residual ~1 % of W_ext at 460 MPa)")
+def test_dugdale_1nm_strong_adhesion_balance_closes():
+    """Where every energy is booked, 10 mean-stress sweeps close the balance to ~1e-4 of W_ext
+    (elastic tension, weak adhesion): the strong 1 nm case should too."""
+    e = strong_1nm()["energy"]
+    assert abs(e["balance_residual"]) < 1e-3 * e["external_work"]
 
 
 def test_dugdale_1nm_strong_adhesion_is_strength_controlled():
-    """Strong adhesion at 1 nm on 25 um elements: the law's own work is sigma_0 delta, but the
-    measured work of separation (external work minus the mechanical energy left) is dominated
-    by the release of the halves' elastic energy, ~0.088 d sigma_0^2 / G = 5.8 J/m^2 (an
-    independent estimate from the stress sigma_0 held by two halves of length R per column).
-    The booked release accounts for about 85 % of it; the rest (0.9 % of the external work)
-    stays in the balance residual (see the balance test above)."""
-    s = dugdale("460 MPa", "1 nm")
-    e = s["energy"]
-    area = s["interface_area_m2"]
-    w = s["work_of_separation_J_m2"]
-    assert s["adhesion_work_J_m2"] == pytest.approx(460e6 * 1e-9, rel=0.02)
-    G = _E / (2 * (1 + _NU))
-    estimate = 460e6 * 1e-9 + 0.088 * 25e-6 * 460e6 ** 2 / G
-    assert w == pytest.approx(estimate, rel=0.1)
-    assert 0.7 * (w - 460e6 * 1e-9) < e["adhesion_release"] / area <= w
+    """Strong adhesion at 1 nm: the law's own work is sigma_0 delta, but the measured work of
+    separation (external work minus the mechanical energy left) exceeds it by the elastic
+    energy of the halves that hold sigma_0 when the interface lets go (massless half springs:
+    like a breaking bond's).  That energy is per interface area sigma_0^2 / (2 M') times a
+    length of the order of the element, so the excess scales with d: halving d halves it
+    (measured excess 11.5, 5.79, 2.75 J/m^2 at d = 50, 25, 12.5 um against sigma_0 delta =
+    0.46 J/m^2), while the law's own work stays sigma_0 delta."""
+    wl = 460e6 * 1e-9
+    s25, s12 = strong_1nm("25 um"), strong_1nm("12.5 um")
+    for s in (s25, s12):
+        assert s["separated"]
+        assert s["adhesion_work_J_m2"] == pytest.approx(wl, rel=0.02)
+        # the halves' energy dominates: the interface is strength-, not energy-controlled
+        assert s["work_of_separation_J_m2"] > 4 * wl
+    x25 = s25["work_of_separation_J_m2"] - wl
+    x12 = s12["work_of_separation_J_m2"] - wl
+    assert x25 / x12 == pytest.approx(2.0, rel=0.1)
+    # and the core books most of it as the release (measured 80-85 %)
+    for s, x in ((s25, x25), (s12, x12)):
+        assert 0.7 * x < s["energy"]["adhesion_release"] / s["interface_area_m2"] <= x
 
 
 # --- Lennard-Jones ------------------------------------------------------------------------------
 def test_lennard_jones_work_of_separation():
     """w = 1 J/m^2, z0 = 50 nm, cutoff 500 nm (a soft law: 16 w / z0^2 = 6.4e15 Pa/m, about the
     lattice's 2 G / d), run damping 0.1 (the dashpot acts on bonded pairs, not on the open
-    interface pairs).  Work within 3 % of (2 / sqrt 3) w, peak traction within 2 % of the law's
+    interface pairs).  Work within 3 % of w, peak traction within 2 % of the law's
     peak."""
     s = pulloff(SOFT_LJ, "run.damping=0.1")
     assert s["status"] == "completed" and s["separated"]

@@ -48,11 +48,12 @@ Pair kinematics: the inter-body pairs are inclined at 60 degrees to the interfac
 separation u of the faces opens each pair by u sqrt(3)/2, and the pair face area is
 S = d h / sqrt(3) against a projected area d h / 2 per pair.  The vertical traction of a pair
 carrying the normal traction sigma is sigma S sin 60 / (d h / 2) = sigma: the interface traction
-equals the pair traction.  The separation at which the pairs leave the range delta is
-2 delta / sqrt(3), so the work of separation per unit area of the lattice interface is
-(2 / sqrt 3) w, with w the law's work per unit pair area (Dugdale sigma_0 delta; Lennard-Jones
-w).  The summary gives both the measured value and ``work_of_separation_over_law_w`` (ratio to
-w) and ``work_of_separation_lattice_expected_J_m2`` = (2 / sqrt 3) w.
+equals the pair traction.  The core evaluates the adhesion law at the face separation, the pair
+gap times 2 / sqrt(3) (``mcaframe/step.py``, open branch), so the pairs leave the range when the
+faces are delta apart and the work of separation per unit area of the interface is the law's w
+(Dugdale sigma_0 delta; Lennard-Jones w).  The summary gives the measured value, its ratio to w
+(``work_of_separation_over_law_w``) and the expected value ``work_of_separation_expected_J_m2``
+= w.
 """
 from __future__ import annotations
 
@@ -323,7 +324,7 @@ class PullOff(Scene):
             "adhesion_work_J_m2": en["adhesion_work"] / A,
             "law_work_of_adhesion_J_m2": w_law,
             "work_of_separation_over_law_w": w_sep / w_law if w_law > 0 else None,
-            "work_of_separation_lattice_expected_J_m2": 2.0 / SQRT3 * w_law,
+            "work_of_separation_expected_J_m2": w_law,
             "external_work_J_m2": en["external_work"] / A,
             "energy_left_in_blocks_J_m2": left / A,
             "damping_dissipation_J_m2": bulk / A,
