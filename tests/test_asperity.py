@@ -27,6 +27,29 @@ DEFAULT = "recipes/asperity_contact.toml"
 SIGMA_B = 920e6
 
 
+def _components(n, pi, pj):
+    """Connected components by breadth-first search (independent of mcaframe's union-find)."""
+    nbr = [[] for _ in range(n)]
+    for a, b in zip(pi.tolist(), pj.tolist()):
+        nbr[a].append(b)
+        nbr[b].append(a)
+    lab = [-1] * n
+    nc = 0
+    for s0 in range(n):
+        if lab[s0] >= 0:
+            continue
+        lab[s0] = nc
+        todo = [s0]
+        while todo:
+            a = todo.pop()
+            for b in nbr[a]:
+                if lab[b] < 0:
+                    lab[b] = nc
+                    todo.append(b)
+        nc += 1
+    return np.array(lab)
+
+
 def _run(tmp_path, sigma0, extra=(), recipe=RECIPE):
     rec = load_recipe(recipe, ["run.parallel=false", f"laws.adhesion.stress={sigma0!r}", *extra])
     out = tmp_path / f"s{int(sigma0 / 1e6)}"
@@ -49,7 +72,8 @@ def tenth(tmp_path_factory):
 @pytest.fixture(scope="module")
 def high(tmp_path_factory):
     """Default recipe, sigma_0 = 0.95 sigma_b."""
-    return _run(tmp_path_factory.mktemp("high"), 0.95 * SIGMA_B, recipe=DEFAULT)
+    return _run(tmp_path_factory.mktemp("high"), 0.95 * SIGMA_B, recipe=DEFAULT,
+                extra=['outputs.checkpoint="final.h5"'])
 
 
 def _assert_low(s):
@@ -80,12 +104,27 @@ def test_wear_grows_with_adhesion(tenth, high):
 
 
 def test_worn_mass_is_detached_elements_times_cell_mass(high):
-    s, _ = high
+    """The fragments and the worn mass, recounted from the final state's bonds by a separate
+    search: an element is worn when no bonded path joins it to a base element (group fixed or
+    driven) of its own body; a fragment is a component with no base element at all."""
+    from mcaframe.recorders.checkpoint import read_checkpoint
+    s, out = high
+    g, _ = read_checkpoint(out / "final.h5")
+    el, pr = g["element_ints"], g["pair_ints"]
+    body, group = el["body"], el["group"]
+    bonded = pr["state"] == 1
+    lab = _components(len(body), pr["pi"][bonded], pr["pj"][bonded])
+    base = (group == 1) | (group == 2)
+    frag_comps = set(lab.tolist()) - set(lab[base].tolist())
+    n_frag = int(np.isin(lab, list(frag_comps)).sum())
+    own_base = {(int(c), int(b)) for c, b in zip(lab[base], body[base])}
+    n_worn = sum((int(c), int(b)) not in own_base for c, b in zip(lab, body))
+    assert s["fragments"] == len(frag_comps) > 0
+    assert sum(s["fragment_sizes"]) == n_frag
     d = s["element_size_m"]
     h = s["thickness_m"]
-    omega = math.sqrt(3.0) / 2.0 * d * d
-    n = sum(s["fragment_sizes"])
-    assert s["wear_mass_kg"] == pytest.approx(n * omega * h * 7800.0, rel=1e-12)
+    omega = math.sqrt(3.0) / 2.0 * d * d          # the hexagonal cell of a close-packed disk
+    assert s["wear_mass_kg"] == pytest.approx(n_worn * omega * h * 7800.0, rel=1e-12)
 
 
 def test_outputs_written(low):
@@ -170,12 +209,24 @@ def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_threshold_falls_with_hardening(tmp_path):
-    """Seed paper: sigma_0* falls as the hardening coefficient K_e rises.  Measured (README):
-    sigma_0* > 0.95 sigma_b at K_e = 0.8 GPa and < 0.1 sigma_b at 4.1 GPa, so the strongest
-    adhesion is still low wear at the low K_e and the weakest is already high wear at the high K_e."""
-    soft, _ = _run(tmp_path / "soft", 0.95 * SIGMA_B, ['material.hardening_modulus="0.8 GPa"'],
+    """Seed paper, section 2.2: sigma_0* falls with the hardening coefficient K_e, from
+    0.7-0.8 sigma_b below K_e = 0.01 E to under 0.3 sigma_b above 0.1 E.  So, by the paper,
+    sigma_0 = 0.6 sigma_b is low wear at K_e = 0.8 GPa (0.004 E) and sigma_0 = 0.3 sigma_b is
+    high wear at K_e = 20.6 GPa (0.1 E).  (Our model's own bracket, README: > 0.95 sigma_b and
+    < 0.1 sigma_b at those K_e; the test takes its probe points from the paper, not from it.)"""
+    soft, _ = _run(tmp_path / "soft", 0.6 * SIGMA_B, ['material.hardening_modulus="0.8 GPa"'],
                    recipe=DEFAULT)
-    hard, _ = _run(tmp_path / "hard", 0.1 * SIGMA_B, ['material.hardening_modulus="4.1 GPa"'],
+    hard, _ = _run(tmp_path / "hard", 0.3 * SIGMA_B, ['material.hardening_modulus="20.6 GPa"'],
                    recipe=DEFAULT)
     assert soft["regime"] == "low", soft["regime_detail"]
     assert hard["regime"] == "high", hard["regime_detail"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known discrepancy (README, 'Hardening K_e'): at low K_e "
+                   "our sigma_0* is above 0.95 sigma_b, the paper's is 0.7-0.8 sigma_b")
+def test_threshold_at_low_hardening_is_the_papers(tmp_path):
+    """Seed paper: at K_e < 0.01 E, sigma_0* = 0.7-0.8 sigma_b, so 0.9 sigma_b is high wear."""
+    s, _ = _run(tmp_path / "soft", 0.9 * SIGMA_B, ['material.hardening_modulus="0.8 GPa"'],
+                recipe=DEFAULT)
+    assert s["regime"] == "high", s["regime_detail"]
