@@ -42,7 +42,8 @@ def test_plasticity_power_law_hardens_more():
     assert w["laws"]["plasticity"]["law"] == "wilkins" and p["laws"]["plasticity"]["law"] == "power_law"
     # same initial yield (both read material.yield_stress = 600 MPa)
     assert p["shear_yield_stress_Pa"] == pytest.approx(w["shear_yield_stress_Pa"], rel=0.03)
-    # Swift with n = 0.2, eps_0 = 0.01 hardens ~ 30 x faster at first
+    # Swift with n = 0.2, eps_0 = 0.01 starts at d(sigma)/d(eps_p) = sigma_y0 n / eps_0 = 12 GPa,
+    # 10 x the linear law's K_e = 1.2 GPa
     assert p["max_shear_stress_Pa"] > w["max_shear_stress_Pa"] + 50e6
     ep = p["plastic_shear_strain"] / math.sqrt(3.0)
     swift = 600e6 * (1.0 + ep / 0.01) ** 0.2 / math.sqrt(3.0)
