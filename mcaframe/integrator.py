@@ -226,13 +226,15 @@ class Integrator:
 
     def run(self, nsteps: int, every: int = 0, callback: Callable[["Integrator"], None] | None = None,
             progress: Callable[[int, int, float], None] | None = None):
-        """Run ``nsteps`` steps, calling ``callback(self)`` every ``every`` steps."""
+        """Run ``nsteps`` steps, calling ``callback(self)`` at every step number that is a
+        multiple of ``every`` (counted from step 0, so a run continued from any step calls it
+        where the uninterrupted run did) and at the end."""
         t0 = _time.perf_counter()
         chunk = every if every > 0 else nsteps
         done = 0
         self.request_stop = False
         while done < nsteps and not self.request_stop:
-            k = min(chunk, nsteps - done)
+            k = min(chunk - self.step % chunk if every > 0 else chunk, nsteps - done)
             self.advance(k)
             done += k
             if callback is not None:

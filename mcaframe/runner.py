@@ -15,6 +15,7 @@ import csv
 import json
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -175,6 +176,22 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
             record(it, "bond_break", rows[-1] if rows else {})
 
     integ.on_break = on_break if (recs and cad.on_break) else None
+
+    def stop_at_row(signum, frame):
+        # the first Ctrl-C stops the run at the end of the current output row (a few ms), so
+        # that the final checkpoint lies on the row grid and a resumed run is the
+        # uninterrupted one; a second Ctrl-C interrupts at once
+        nonlocal status
+        status = "interrupted"
+        integ.request_stop = True
+        signal.signal(signal.SIGINT, old_sigint)
+        print("interrupted: stopping at the end of this output row, then writing the results "
+              "(Ctrl-C again to stop at once)", file=sys.stderr)
+
+    try:
+        old_sigint = signal.signal(signal.SIGINT, stop_at_row)
+    except ValueError:             # not the main thread: Ctrl-C stays KeyboardInterrupt
+        old_sigint = None
     try:
         if ck_groups is None:
             observe(integ)
@@ -184,6 +201,8 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
         status = "interrupted"
         print("interrupted: writing the results computed so far", file=sys.stderr)
     finally:
+        if old_sigint is not None:
+            signal.signal(signal.SIGINT, old_sigint)
         fcsv.close()
         if recs and rows:
             try:

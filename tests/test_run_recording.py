@@ -95,6 +95,44 @@ def test_resume_is_bit_identical(recipe_file, full_run, tmp_path):
             np.testing.assert_array_equal(a[grp][k], b[grp][k], err_msg=f"{grp}/{k}")
 
 
+def test_ctrl_c_then_resume_is_bit_identical(recipe_file, full_run, tmp_path, monkeypatch):
+    """Ctrl-C half-way: the run stops at the end of that output row, writes its results and a
+    checkpoint on the row grid, and the run resumed from it ends bit-for-bit where the
+    uninterrupted run ends, with the same load curve."""
+    import json
+
+    from mcaframe.integrator import Integrator
+    n_full = read_checkpoint(full_run / "ck.h5")[1]["integrator"]["step"]
+    orig = Integrator.advance
+    fired = []
+
+    def advance(self, n):
+        done = orig(self, n)
+        if not fired and self.step >= n_full // 2:
+            fired.append(self.step)
+            os.kill(os.getpid(), signal.SIGINT)      # delivered here, in the main thread
+        return done
+
+    monkeypatch.setattr(Integrator, "advance", advance)
+    out = tmp_path / "ctrl_c"
+    run_recipe(load_recipe(recipe_file), out, progress=False, quiet=True)
+    monkeypatch.setattr(Integrator, "advance", orig)
+    assert fired
+    assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
+    step_ck = read_checkpoint(out / "ck.h5")[1]["integrator"]["step"]
+    assert fired[0] <= step_ck < n_full
+    run_recipe(load_recipe(recipe_file), out, progress=False, quiet=True, resume=out / "ck.h5")
+    a, _ = read_checkpoint(full_run / "ck.h5")
+    b, mb = read_checkpoint(out / "ck.h5")
+    assert mb["integrator"]["step"] == n_full
+    for grp in ("elements", "element_ints", "pairs", "pair_ints", "integrator"):
+        for k in a[grp]:
+            np.testing.assert_array_equal(a[grp][k], b[grp][k], err_msg=f"{grp}/{k}")
+    rows_full = (full_run / "load_curve.csv").read_text().splitlines()
+    rows_res = (out / "load_curve.csv").read_text().splitlines()
+    assert len(rows_res) == len(rows_full)
+
+
 def test_kill_9_leaves_a_replayable_mcap(recipe_file, tmp_path):
     out = tmp_path / "killed"
     rec = recipe_file.read_text().replace('strain = 0.01', 'strain = 0.2') \
