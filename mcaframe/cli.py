@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from .errors import UserError
@@ -108,6 +109,11 @@ def main(argv=None) -> int:
     except FloatingPointError as e:
         print(f"error: the simulation became unstable: {e}", file=sys.stderr)
         return 3
+    except BrokenPipeError:
+        # the reader of our output went away (``mcaframe replay run.mcap | head``): not an
+        # error; stdout goes to /dev/null so that the flush at exit does not complain either
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

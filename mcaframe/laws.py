@@ -22,6 +22,7 @@ friction      ``limit(sigma, tau, p) -> the largest |tau| a touching unbonded pa
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -50,14 +51,19 @@ class Parameter:
     lo_open: bool = False
     hi_open: bool = False
     material_key: str | None = None
+    integer: bool = False          # a count: whole numbers only
 
     def allowed(self) -> str:
-        lo = "(" if self.lo_open else "["
-        hi = ")" if self.hi_open else "]"
+        # an infinite bound is never reached: values are finite numbers (checked in in_range)
+        lo = "(" if self.lo_open or math.isinf(self.lo) else "["
+        hi = ")" if self.hi_open or math.isinf(self.hi) else "]"
         u = f" {self.unit}" if self.unit and self.unit != "1" else ""
-        return f"{lo}{self.lo:g}, {self.hi:g}{hi}{u}"
+        whole = "a whole number in " if self.integer else ""
+        return f"{whole}{lo}{self.lo:g}, {self.hi:g}{hi}{u}"
 
     def in_range(self, v: float) -> bool:
+        if not math.isfinite(v) or (self.integer and v != int(v)):
+            return False
         if self.lo_open and not v > self.lo:
             return False
         if not self.lo_open and not v >= self.lo:

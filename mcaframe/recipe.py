@@ -45,11 +45,11 @@ RUN_KEYS = {
     "damping": Parameter("damping", "1", "pair dashpot, fraction of critical at the highest mode",
                          default=0.0, lo=0.0, hi=1.0),
     "drag": Parameter("drag", "1/s", "background drag rate on free elements", default=0.0, lo=0.0),
-    "mean_stress_iterations": Parameter("mean_stress_iterations", "1",
-                                        "predictor + corrector sweeps of the mean stress",
+    "mean_stress_iterations": Parameter("mean_stress_iterations", "1", integer=True,
+                                        doc="predictor + corrector sweeps of the mean stress",
                                         default=2, lo=1, hi=50),
-    "output_every": Parameter("output_every", "1", "steps between load-curve rows", default=0, lo=0),
-    "threads": Parameter("threads", "1", "Numba threads (0 = all cores)", default=0, lo=0),
+    "output_every": Parameter("output_every", "1", integer=True, doc="steps between load-curve rows", default=0, lo=0),
+    "threads": Parameter("threads", "1", integer=True, doc="Numba threads (0 = all cores)", default=0, lo=0),
 }
 # precision: storage of the element and pair state (arithmetic inside the kernel is float64)
 RUN_FLAGS = {"parallel": (True, False), "plane": ("strain", "stress"),
@@ -110,9 +110,11 @@ class Recipe:
         defaults = {"parallel": True, "plane": "strain", "precision": "float64"}
         for name, allowed in RUN_FLAGS.items():
             v = tab.get(name, defaults[name])
-            if v not in allowed:
+            # (type check: 1 == True in Python, and TOML spells booleans true / false)
+            if not any(type(v) is type(a) and v == a for a in allowed):
                 raise UserError("value not allowed", file=self.source, key=f"run.{name}", value=v,
-                                allowed=", ".join(map(str, allowed)))
+                                allowed=", ".join(str(a).lower() if isinstance(a, bool) else repr(a)
+                                                  for a in allowed))
             out[name] = v
         return out
 

@@ -754,6 +754,11 @@ def export_frame(path, index: int, fmt: str = "npz", output=None) -> pathlib.Pat
                         allowed=f"-{n}..{n - 1} ({n} frames)" if n else "none (the recording has no frame)")
     out = pathlib.Path(output) if output else rec.path.parent / f"{rec.path.stem}_frame{fr['index']:05d}.{fmt}"
     names = list(fr["fields"])
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot write the export ({e.strerror})", key="-o", value=str(out),
+                        allowed="a file in a folder that exists or can be created") from None
     if fmt == "csv":
         table = np.stack([fr["fields"][k].astype(np.float64) for k in names], axis=1)
         fmts = ["%.9g" if np.issubdtype(fr["fields"][k].dtype, np.floating) else "%d" for k in names]

@@ -108,7 +108,11 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
                quiet: bool = False, resume: str | Path | None = None) -> dict:
     """Run a recipe (or continue the run saved in the checkpoint ``resume``)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot use the output folder ({e.strerror})", key="--out", value=str(out),
+                        allowed="a folder that exists or can be created, not a file") from None
     t_start = time.perf_counter()
     ck_groups = ck_meta = None
     if resume is not None:
@@ -127,16 +131,22 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
         integ.load_state(ck_groups, ck_meta["integrator"], source=str(resume))
         scene.load_state(ck_meta.get("scene", {}), integ)
         rows = _read_rows(out / "load_curve.csv", integ.step)
+    # the [outputs] table is checked (and the recordings opened) before the kernel compiles,
+    # so that a mistake there is reported at once, not after a minute of compiling
+    cad = Cadence(recipe, integ, every, out, nsteps)
+    recs = open_recorders(recipe, out, integ, append=resume is not None)
     if not quiet:
         what = "continuing" if resume else "running"
         print(f"mcaframe {__version__}: {what} scene '{scene.name}', {integ.sys.n} elements, "
               f"{integ.sys.n_bonded()} bonds, dt = {integ.dt:.3e} s, {nsteps} steps"
               + (f" from step {integ.step}" if resume else ""), file=sys.stderr)
-    t_c = integ.compile()
+    try:
+        t_c = integ.compile()
+    except BaseException:
+        _close_all(recs)
+        raise
     if not quiet and t_c > 1.0:
         print(f"  compiled the kernel for these laws in {t_c:.1f} s", file=sys.stderr)
-    cad = Cadence(recipe, integ, every, out, nsteps)
-    recs = open_recorders(recipe, out, integ, append=resume is not None)
     csv_path = out / "load_curve.csv"
     fcsv = open(csv_path, "w", newline="", encoding="utf-8")
     writer = None
@@ -307,7 +317,11 @@ class Cadence:
                 raise UserError("must be a file name", file=src, key="outputs.checkpoint", value=ck,
                                 allowed="a path relative to --out, e.g. 'checkpoint.h5'")
             self.checkpoint_path = out / ck
-            steps = tab.get("checkpoint_every") or max(self.row, nsteps // 10)
+            ce = tab.get("checkpoint_every")
+            if ce is not None and (isinstance(ce, bool) or not isinstance(ce, int) or ce < 1):
+                raise UserError("must be a whole number of steps >= 1", file=src,
+                                key="outputs.checkpoint_every", value=ce, allowed="an integer >= 1")
+            steps = ce or max(self.row, nsteps // 10)
             self.ck_row = max(1, int(round(steps / self.row)))
 
     def frame_due(self, integ) -> bool:
@@ -325,11 +339,30 @@ class Cadence:
         return False
 
 
+CADENCE_KEYS = ("every", "every_time", "on_break", "break_min_steps", "checkpoint",
+                "checkpoint_every")
+
+
+def _close_all(recs) -> None:
+    for r in recs:
+        try:
+            r.close()
+        except Exception as e:  # closing must not hide the error that got us here
+            print(f"warning: closing recorder {type(r).__name__}: {e}", file=sys.stderr)
+
+
 def open_recorders(recipe: Recipe, out: Path, integ, append: bool = False) -> list:
     tab = dict(recipe.section("outputs"))
     if not tab:
         return []
     avail = _recorders()
+    declared = [cls.options for cls in avail.values()]
+    if all(o is not None for o in declared):
+        known = set(avail) | set(CADENCE_KEYS) | {k for o in declared for k in o}
+        unknown = sorted(set(tab) - known)
+        if unknown:
+            raise UserError("unknown outputs key", file=recipe.source, key=f"outputs.{unknown[0]}",
+                            value=tab[unknown[0]], allowed=", ".join(sorted(known)))
     recs = []
     opts = {k: v for k, v in tab.items() if k not in avail}
     run_info = {"recipe": recipe.resolved(), "versions": {"mcaframe": __version__,
@@ -345,5 +378,20 @@ def open_recorders(recipe: Recipe, out: Path, integ, append: bool = False) -> li
             if append and target.exists():
                 # a resumed run writes a new recording beside the first one
                 target = target.with_name(target.stem + f"_from{integ.step}" + target.suffix)
-            recs.append(cls(target, opts, run_info))
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                recs.append(cls(target, opts, run_info))
+            except BaseException as e:
+                # a wrong option of this recorder: the ones already opened are closed and their
+                # (still empty) files removed, so that no half-made recording is left behind
+                _close_all(recs)
+                for r in recs:
+                    p = getattr(r, "path", None)
+                    if p is not None and not append:
+                        Path(p).unlink(missing_ok=True)
+                if isinstance(e, OSError):
+                    raise UserError(f"cannot write the recording ({e.strerror})", file=recipe.source,
+                                    key=f"outputs.{name}", value=path,
+                                    allowed="a writable path relative to --out") from None
+                raise
     return recs

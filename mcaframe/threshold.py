@@ -99,7 +99,11 @@ def run_threshold(recipe_path: str, key: str, lo: str, hi: str, tol: str, out: s
         vals[flag] = mag if unit == u else _convert(mag, unit, u, flag, {"--lo": lo, "--hi": hi,
                                                                          "--tol": tol}[flag])
     m_lo, m_hi, m_tol = vals["--lo"], vals["--hi"], vals["--tol"]
-    load_recipe(recipe_path, list(overrides or []) + [f"{key}={_toml(m_lo, u)}"])  # fail early
+    # fail early: both ends must give a valid scene (ranges are checked when it is built),
+    # before the first run spends minutes on the lower one
+    from .runner import build
+    for v in (m_lo, m_hi):
+        build(load_recipe(recipe_path, list(overrides or []) + [f"{key}={_toml(v, u)}"]))
     runs = []
 
     def evaluate(v: float) -> str:
@@ -133,15 +137,26 @@ def run_threshold(recipe_path: str, key: str, lo: str, hi: str, tol: str, out: s
                   flush=True)
         return summary["regime"]
 
-    res = bisect_threshold(evaluate, m_lo, m_hi, m_tol)
     result = {"recipe": str(recipe_path), "key": key, "unit": u, "overrides": list(overrides or []),
-              "bracket": res["bracket"], "threshold": res["threshold"], "tolerance": m_tol,
-              "converged": res["converged"], "runs": runs}
+              "tolerance": m_tol}
+    try:
+        res = bisect_threshold(evaluate, m_lo, m_hi, m_tol)
+    except UserError as e:
+        if runs:     # the runs done are kept and listed, with why the search stopped
+            _write_json(out, {**result, "bracket": None, "threshold": None, "converged": False,
+                              "error": str(e), "runs": runs})
+        raise
+    result.update({"bracket": res["bracket"], "threshold": res["threshold"],
+                   "converged": res["converged"], "runs": runs})
+    _write_json(out, result)
+    return result
+
+
+def _write_json(out: Path, result: dict) -> None:
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / "threshold.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))
     os.replace(tmp, out / "threshold.json")
-    return result
 
 
 def _convert(mag: float, unit: str, target: str, flag: str, text) -> float:

@@ -73,6 +73,15 @@ CASES = [
     ("unknown_law_parameter", edit(BASE, 'law = "none"', 'law = "wilkins"\nyield_stres = 1e8'),
      "laws.plasticity.yield_stres"),
     ("plane_value", edit(BASE, "parallel = false", 'parallel = false\nplane = "plain"'), "run.plane"),
+    ("infinite_modulus", edit(BASE, '"206 GPa"', "inf"), "material.youngs_modulus"),
+    ("infinite_density", edit(BASE, '"7800 kg/m^3"', '"inf kg/m^3"'), "material.density"),
+    ("fractional_count", edit(BASE, "rows = 6", "rows = 6.5"), "scene.rows"),
+    ("fractional_sweeps", edit(BASE, "dt_factor = 0.25", "dt_factor = 0.25\nmean_stress_iterations = 2.5"),
+     "run.mean_stress_iterations"),
+    ("parallel_not_bool", edit(BASE, "parallel = false", "parallel = 1"), "run.parallel"),
+    ("unknown_outputs_key", BASE + '\n[outputs]\nmcapp = "run.mcap"\n', "outputs.mcapp"),
+    ("checkpoint_every_text", BASE + '\n[outputs]\ncheckpoint = "ck.h5"\ncheckpoint_every = "abc"\n',
+     "outputs.checkpoint_every"),
 ]
 
 
@@ -143,3 +152,24 @@ def test_bad_value_through_set_names_the_key(tmp_path):
     p = run_cli([str(recipe), "--out", str(tmp_path / "out"), "--set",
                  "material.poisson_ratio=0.7"], cwd=tmp_path)
     check_error(p, [str(recipe), "'material.poisson_ratio'", "0.7"])
+
+
+def test_out_is_a_file(tmp_path):
+    recipe = tmp_path / "ok.toml"
+    recipe.write_text(BASE)
+    f = tmp_path / "afile"
+    f.write_text("x")
+    p = run_cli([str(recipe), "--out", str(f)], cwd=tmp_path)
+    check_error(p, ["'--out'", str(f)])
+
+
+def test_outputs_mistake_is_reported_before_the_compile_and_leaves_no_file(tmp_path):
+    """A wrong recorder option stops the run before the kernel compiles, and the recording
+    opened before it is removed (no empty file left)."""
+    recipe = tmp_path / "rec.toml"
+    recipe.write_text(BASE + '\n[outputs]\nmcap = "run.mcap"\nrerun = "run.rrd"\ncolormap = "nosuch"\n')
+    out = tmp_path / "out"
+    p = run_cli([str(recipe), "--out", str(out)], cwd=tmp_path)
+    check_error(p, ["'outputs.colormap'"])
+    assert "compiled" not in p.stdout + p.stderr
+    assert not (out / "run.mcap").exists() and not (out / "run.rrd").exists()

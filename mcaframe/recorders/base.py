@@ -117,6 +117,11 @@ class Recorder(abc.ABC):
     name: str = ""
     #: The usual file suffix (informative; the solver chooses the path).
     suffix: str = ""
+    #: The ``[outputs]`` option keys this recorder reads.  When every registered recorder
+    #: declares them, an ``[outputs]`` key that no recorder and no cadence setting reads is an
+    #: error (a misspelt key would otherwise be ignored without a word); ``None`` turns that
+    #: check off.
+    options: tuple[str, ...] | None = None
 
     @abc.abstractmethod
     def __init__(self, path: pathlib.Path, options: dict, run_info: dict):

@@ -140,6 +140,7 @@ class McapRecorder(Recorder):
     """
 
     name = "mcap"
+    options = ('bonds_every', 'flush_seconds', 'fsync', 'chunk_bytes', 'bonds_on_change', 'threaded', 'queue_frames')
     suffix = ".mcap"
 
     def __init__(self, path: pathlib.Path, options: dict, run_info: dict):

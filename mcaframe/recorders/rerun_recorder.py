@@ -96,6 +96,7 @@ class RerunRecorder(Recorder):
     """
 
     name = "rerun"
+    options = ('color_by', 'color_range', 'colormap', 'bonds_every', 'bonds_on_change', 'flush_seconds')
     suffix = ".rrd"
 
     def __init__(self, path: pathlib.Path, options: dict, run_info: dict):

@@ -44,6 +44,7 @@ import numpy as np
 from mcaframe import layout as L
 from mcaframe.analysis.regime import classify_regime
 from mcaframe.analysis.wear import analyze_wear
+from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, Trapezoid, cell_area, hex_points
 from mcaframe.scenes import columns, Scene
@@ -59,7 +60,7 @@ class AsperityContact(Scene):
                   default=60.0, lo=20.0, hi=90.0),
         Parameter("substrate", "m", "substrate thickness below the asperity root (outer rows included)",
                   default=0.25e-3, lo=0.0, lo_open=True),
-        Parameter("outer_rows", "1", "rows of each substrate held by the boundary", default=2, lo=1, hi=10),
+        Parameter("outer_rows", "1", integer=True, doc="rows of each substrate held by the boundary", default=2, lo=1, hi=10),
         Parameter("period_factor", "1", "period in x / asperity base width", default=2.5, lo=1.5, hi=20.0),
         Parameter("overlap", "m", "signed vertical overlap of the tip-row centre lines (default "
                   "-2R/sqrt 3: the tip cells overlap by 2R/sqrt 3; negative = a gap between the "
@@ -70,7 +71,7 @@ class AsperityContact(Scene):
         Parameter("clearance", "m", "horizontal tip clearance at start and end of the pass",
                   default=50e-6, lo=0.0),
         Parameter("sliding_distance", "m", "sliding distance (default: one full pass)", lo=0.0, lo_open=True),
-        Parameter("wear_every", "1", "output rows between wear analyses", default=5, lo=1),
+        Parameter("wear_every", "1", integer=True, doc="output rows between wear analyses", default=5, lo=1),
     )
 
     # --- geometry --------------------------------------------------------------------------
@@ -79,6 +80,11 @@ class AsperityContact(Scene):
         d = p["element_size"]
         dy = 0.5 * SQRT3 * d
         D = p["height"]
+        if D < 0.5 * dy:
+            raise UserError("the asperity is lower than half a row of elements", file=self.recipe.source,
+                            key="scene.height", value=self.recipe.section("scene").get("height", D),
+                            allowed=f"at least d sqrt(3)/4 = {0.5 * dy:.3g} m for element_size "
+                                    f"{d:.3g} m (the height is rounded to whole rows)")
         nrows_asp = max(1, int(round(D / dy)))
         D = nrows_asp * dy
         tan = math.tan(math.radians(p["slope_deg"]))
@@ -124,6 +130,13 @@ class AsperityContact(Scene):
         asp_mask[:len(pts0)] = pts0[:, 1] > y_root + 0.5 * dy
         asp_mask[len(pts0):] = pts1[:, 1] < y_root1 - 0.5 * dy
         self.asp_mask = asp_mask
+        n0, n1 = int(asp_mask[:len(pts0)].sum()), int(asp_mask[len(pts0):].sum())
+        if n0 == 0 or n1 == 0:
+            raise UserError("the asperities hold no element above their roots",
+                            file=self.recipe.source, key="scene.element_size",
+                            value=self.recipe.section("scene").get("element_size", d),
+                            allowed=f"an element size well below the asperity's top width "
+                                    f"({top:.3g} m) and height ({D:.3g} m)")
         self.geom = {"period_m": Lx, "base_width_m": base, "top_width_m": top, "height_m": D,
                      "asperity_rows": nrows_asp, "substrate_rows": nsub, "overlap_m": overlap,
                      "tip_gap_y_m": y_tip1 - y_tip0, "start_offset_m": shift}

@@ -86,10 +86,10 @@ class PullOff(Scene):
     doc = __doc__
     needs = ("adhesion",)
     params = (
-        Parameter("columns", "1", "elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),
-        Parameter("rows", "1", "close-packed rows of each block (held/driven rows included)",
+        Parameter("columns", "1", integer=True, doc="elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),
+        Parameter("rows", "1", integer=True, doc="close-packed rows of each block (held/driven rows included)",
                   default=6, lo=2, hi=2000),
-        Parameter("outer_rows", "1", "rows of each block held by the boundary", default=1, lo=1, hi=20),
+        Parameter("outer_rows", "1", integer=True, doc="rows of each block held by the boundary", default=1, lo=1, hi=20),
         Parameter("velocity", "m/s", "pulling speed of the driven rows (default: 0.005 "
                   "sigma_peak / (rho c_p), see the docstring)", lo=0.0, lo_open=True),
         Parameter("ramp_time", "s", "smooth rise of the pulling speed (default: 10 P-wave transits "

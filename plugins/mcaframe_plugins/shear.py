@@ -55,10 +55,10 @@ class SimpleShear(Scene):
     name = "simple_shear"
     doc = __doc__
     params = (
-        Parameter("columns", "1", "elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),
-        Parameter("rows", "1", "close-packed rows (held and driven rows included)", default=8,
+        Parameter("columns", "1", integer=True, doc="elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),
+        Parameter("rows", "1", integer=True, doc="close-packed rows (held and driven rows included)", default=8,
                   lo=3, hi=2000),
-        Parameter("outer_rows", "1", "rows held at the bottom / driven at the top", default=1, lo=1, hi=20),
+        Parameter("outer_rows", "1", integer=True, doc="rows held at the bottom / driven at the top", default=1, lo=1, hi=20),
         Parameter("shear_strain", "1", "final engineering shear strain", default=0.05, lo=0.0,
                   hi=1.0, lo_open=True),
         Parameter("velocity", "m/s", "speed of the driven rows after the ramp", default=0.05,

@@ -57,12 +57,12 @@ class Sliding(Scene):
     name = "sliding"
     doc = __doc__
     params = (
-        Parameter("columns", "1", "elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),
-        Parameter("substrate_rows", "1", "close-packed rows of the substrate (held rows included)",
+        Parameter("columns", "1", integer=True, doc="elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),
+        Parameter("substrate_rows", "1", integer=True, doc="close-packed rows of the substrate (held rows included)",
                   default=6, lo=2, hi=2000),
-        Parameter("block_rows", "1", "close-packed rows of the sliding block (driven rows included)",
+        Parameter("block_rows", "1", integer=True, doc="close-packed rows of the sliding block (driven rows included)",
                   default=6, lo=2, hi=2000),
-        Parameter("outer_rows", "1", "rows held (substrate) / driven (block)", default=1, lo=1, hi=20),
+        Parameter("outer_rows", "1", integer=True, doc="rows held (substrate) / driven (block)", default=1, lo=1, hi=20),
         Parameter("pressure", "Pa", "target normal stress, sets the interference", default=20e6,
                   lo=0.0, lo_open=True),
         Parameter("velocity", "m/s", "sliding velocity V (default: 0.002 pressure / (rho c_s))",

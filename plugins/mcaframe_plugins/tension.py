@@ -52,10 +52,10 @@ class Tension(Scene):
     name = "tension"
     doc = __doc__
     params = (
-        Parameter("columns", "1", "elements per row (grips included; the loading axis)", default=48,
+        Parameter("columns", "1", integer=True, doc="elements per row (grips included; the loading axis)", default=48,
                   lo=8, hi=4000),
-        Parameter("rows", "1", "number of rows (the width)", default=24, lo=3, hi=2000),
-        Parameter("grip_columns", "1", "elements of each row held by each grip", default=2, lo=1, hi=20),
+        Parameter("rows", "1", integer=True, doc="number of rows (the width)", default=24, lo=3, hi=2000),
+        Parameter("grip_columns", "1", integer=True, doc="elements of each row held by each grip", default=2, lo=1, hi=20),
         Parameter("strain", "1", "final axial strain", default=0.002, lo=0.0, hi=1.0, lo_open=True),
         Parameter("strain_rate", "1/s", "axial strain rate after the ramp", default=500.0,
                   lo=0.0, lo_open=True),
