@@ -25,7 +25,10 @@ from .errors import UserError
 from .laws import Parameter
 from .units import to_si
 
-SECTIONS = ("scene", "material", "laws", "run", "outputs", "loading", "geometry")
+SECTIONS = ("scene", "material", "laws", "run", "outputs")
+# sections other codes have, whose keys live in [scene] here (geometry and loading are the
+# scene's: each scene type documents its keys, ``mcaframe scenes``)
+MOVED_TO_SCENE = ("loading", "geometry")
 
 MATERIAL_KEYS = {
     "density": Parameter("density", "kg/m^3", "mass density rho", lo=0.0, lo_open=True),
@@ -133,12 +136,23 @@ def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
         raise UserError(f"not valid TOML: {e}", file=src) from None
     except UnicodeDecodeError:
         raise UserError("not a text (UTF-8) file", file=src) from None
-    unknown = sorted(set(data) - set(SECTIONS))
-    if unknown:
-        raise UserError("unknown section", file=src, key=unknown[0], allowed=", ".join(SECTIONS))
     for ov in overrides or []:
         apply_override(data, ov, src)
+    _check_sections(data, src)
     return Recipe(data, src, list(overrides or []))
+
+
+def _check_sections(data: dict, src: str) -> None:
+    for name in sorted(data):
+        if name in MOVED_TO_SCENE:
+            tab = data[name]
+            k = next(iter(tab), None) if isinstance(tab, dict) else None
+            raise UserError(f"the {name} keys belong in [scene] (each scene type has its own: "
+                            "'mcaframe scenes' lists them)", file=src,
+                            key=f"{name}.{k}" if k else name, value=tab.get(k) if k else None,
+                            allowed=", ".join(SECTIONS))
+        if name not in SECTIONS:
+            raise UserError("unknown section", file=src, key=name, allowed=", ".join(SECTIONS))
 
 
 def apply_override(data: dict, text: str, source: str = "--set") -> None:
@@ -150,7 +164,7 @@ def apply_override(data: dict, text: str, source: str = "--set") -> None:
     if len(keys) < 2:
         raise UserError("an override needs a dotted path", file="--set", key=path, value=text,
                         allowed="section.key=value, e.g. laws.adhesion.stress=500e6")
-    if keys[0] not in SECTIONS:
+    if keys[0] not in SECTIONS + MOVED_TO_SCENE:
         raise UserError("unknown section in override", file="--set", key=path, value=text,
                         allowed=", ".join(SECTIONS))
     try:
