@@ -71,7 +71,8 @@ def _cmd_scenes(args) -> int:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="mcaframe", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="mcaframe", description="mcaframe: movable cellular "
+                                 "automata (2D DEM) for deformation, fracture and adhesive wear.")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a recipe")
     r.add_argument("recipe", nargs="?", help="recipe file (TOML); optional with --resume")

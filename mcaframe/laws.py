@@ -106,7 +106,11 @@ class Law:
             raise ValueError(f"adhesion law {self.name!r} must give range(p)")
 
     def describe(self) -> str:
-        lines = [f"{self.family}/{self.name}: {self.doc.strip().splitlines()[0] if self.doc else ''}"]
+        # the docstring's first paragraph (its summary), not a line cut mid-sentence
+        para = " ".join((self.doc or "").strip().split("\n\n")[0].split())
+        lines = [f"{self.family}/{self.name}: {para}"]
+        if self.family == "elasticity" and not self.params:
+            lines.append("    (reads density, youngs_modulus, poisson_ratio from [material])")
         for p in self.params:
             d = "" if p.default is None else f", default {p.default:g}"
             src = f", from [material].{p.material_key}" if p.material_key else ""

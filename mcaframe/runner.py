@@ -262,8 +262,9 @@ def _read_rows(path: Path, upto_step: int) -> list[dict]:
     with open(path, newline="", encoding="utf-8") as f:
         for r in csv.DictReader(f):
             try:
-                row = {k: float(v) for k, v in r.items()}
-            except (TypeError, ValueError):
+                # whole numbers (step, counts) stay integers, as the uninterrupted run wrote them
+                row = {k: int(v) if v.lstrip("-").isdigit() else float(v) for k, v in r.items()}
+            except (TypeError, ValueError, AttributeError):
                 continue
             if row.get("step", 0) <= upto_step:
                 out.append(row)
