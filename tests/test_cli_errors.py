@@ -173,3 +173,19 @@ def test_outputs_mistake_is_reported_before_the_compile_and_leaves_no_file(tmp_p
     check_error(p, ["'outputs.colormap'"])
     assert "compiled" not in p.stdout + p.stderr
     assert not (out / "run.mcap").exists() and not (out / "run.rrd").exists()
+
+
+def test_angle_with_a_unit_is_read_in_degrees():
+    """slope_deg = "60 deg" is 60 degrees (it was read as 60 deg in radians, 1.05, and refused);
+    "1500 deg" is out of range, not wrapped."""
+    from mcaframe.errors import UserError
+    from mcaframe.recipe import load_recipe
+    from mcaframe.runner import build
+    from pathlib import Path
+    rec = Path(__file__).resolve().parents[1] / "recipes" / "asperity_contact_small.toml"
+    a, _, _ = build(load_recipe(rec, ['scene.slope_deg="60 deg"']))
+    b, _, _ = build(load_recipe(rec, ["scene.slope_deg=60"]))
+    assert a.p["slope_deg"] == b.p["slope_deg"] == 60.0
+    with pytest.raises(UserError, match="slope_deg"):
+        build(load_recipe(rec, ['scene.slope_deg="1500 deg"']))
+

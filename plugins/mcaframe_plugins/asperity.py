@@ -56,7 +56,7 @@ class AsperityContact(Scene):
     params = (
         Parameter("height", "m", "asperity height D", default=0.5e-3, lo=0.0, lo_open=True),
         Parameter("top_width", "m", "width of the asperity tip", default=0.25e-3, lo=0.0, lo_open=True),
-        Parameter("slope_deg", "1", "flank slope [degrees] (60 = close-packed lattice face)",
+        Parameter("slope_deg", "degree", "flank slope (60 = close-packed lattice face)",
                   default=60.0, lo=20.0, hi=90.0),
         Parameter("substrate", "m", "substrate thickness below the asperity root (outer rows included)",
                   default=0.25e-3, lo=0.0, lo_open=True),
