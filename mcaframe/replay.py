@@ -99,6 +99,7 @@ class Recording:
         self.truncated: bool = False
         self.summary_damaged: bool = False       # MCAP: data complete, index/footer damaged
         self.damaged_at: int | None = None       # MCAP: byte offset of an unreadable record mid-file
+        self.damaged_frames: list[int] = []      # RRD: frames that fail their checksum (skipped)
         self.notice: str | None = None
         self.n_frames: int | None = None
         self.last_frame: dict | None = None
@@ -130,6 +131,12 @@ class Recording:
                            f"{n} frames were read, but tools that seek (Foxglove) may refuse the file")
         else:
             self.notice = None
+        if self.damaged_frames:
+            bad = ", ".join(map(str, self.damaged_frames[:10])) + (" ..." if len(self.damaged_frames) > 10 else "")
+            text = (f"notice: {self.path.name} is damaged: {len(self.damaged_frames)} frame(s) fail "
+                    f"their checksum and were skipped (recorded frame numbers {bad}); the other "
+                    f"{n} frames are intact")
+            self.notice = text if self.notice is None else self.notice + "\n" + text
 
     def scan(self) -> "Recording":
         """Read the whole file once (fills :attr:`n_frames`, :attr:`notice`, ...)."""
@@ -164,7 +171,7 @@ def read_frames(path) -> Iterator[dict]:
 
     def gen():
         yield from rec.frames()
-        if rec.truncated:
+        if rec.truncated or rec.damaged_frames:
             warnings.warn(rec.notice, TruncatedRecordingWarning, stacklevel=2)
 
     return gen()
@@ -390,6 +397,7 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
 
     chunks, complete = _rrd_chunks(rec)
     rec.complete, rec.truncated = complete, not complete
+    rec.damaged_frames = []
     rec.channels, rec.metadata = {}, {}
     rows = []        # (row id bytes, kind, record batch, row)
     for ch in chunks:
@@ -418,8 +426,10 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
         raise UserError("Rerun file without an 'elements' entity: not a recording mcaframe can replay",
                         file=str(rec.path), value=sorted(rec.channels) or None)
     rows.sort(key=lambda t: t[0])       # row ids (TUIDs) sort in logging order
-    from mcaframe.recorders.base import ELEMENT_FIELDS
+    from mcaframe.recorders.base import ELEMENT_FIELDS, frame_crc
     order = {k: i for i, k in enumerate(ELEMENT_FIELDS)}
+    crc_names = [f for f in ELEMENT_FIELDS if f not in ("x", "y")]
+    recorded = 0     # frames in the file, damaged ones included
 
     def cell(rb, name, i):
         if name not in rb.schema.names:
@@ -430,6 +440,7 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
     bonds = None
     index = 0
     for _rid, kind, rb, i in rows:
+        crc = None
         try:
             if kind == "b":
                 bi, bj = cell(rb, "bond_i", i), cell(rb, "bond_j", i)
@@ -461,12 +472,28 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
             ev = cell(rb, "event", i)
             event = ev[0].as_py() if ev is not None and len(ev) else "cadence"
             sj = cell(rb, "scalars_json", i)
+            sj_text = sj[0].as_py() if sj is not None and len(sj) else None
+            recorded += 1
+            crc = cell(rb, "crc32", i)
+            if crc is not None and len(crc):
+                # (recordings from before the checksum have no such column: not checked)
+                ok = (sj_text is not None and all(k in fields for k in crc_names)
+                      and frame_crc(xy, fields, crc_names, time, event, sj_text) == crc[0].as_py())
+                if not ok:
+                    rec.damaged_frames.append(recorded - 1)
+                    rec.complete = False
+                    continue
             scalars = {}
-            if sj is not None and len(sj):
-                obj = json.loads(sj[0].as_py())
+            if sj_text is not None:
+                obj = json.loads(sj_text)
                 scalars = {k: (None if v is None else float(v)) for k, v in obj.items()
                            if k not in ("step", "time", "event")}
         except (ValueError, TypeError, KeyError, pa.ArrowException) as e:
+            if crc is not None:
+                # a frame with a checksum that does not even decode is a damaged frame
+                rec.damaged_frames.append(recorded - 1)
+                rec.complete = False
+                continue
             raise UserError(f"malformed Rerun row ({type(e).__name__}: {e})", file=str(rec.path)) from None
         yield _frame(index, step, time, event, fields, scalars, bonds)
         index += 1
@@ -788,7 +815,7 @@ def summary(path) -> tuple[str, Recording]:
     size = rec.path.stat().st_size
     kind = "MCAP" if rec.format == "mcap" else "Rerun RRD"
     fmt = rec.metadata.get("format")
-    state = "complete" if not rec.truncated else "TRUNCATED"
+    state = "TRUNCATED" if rec.truncated else ("DAMAGED" if rec.damaged_frames else "complete")
     fmt_text = f" ({fmt} v{rec.metadata.get('format_version', '?')})" if fmt else ""
     lines = [f"{rec.path}: {kind}{fmt_text}, {_human(size)}, {state}"]
     if last is None:

@@ -133,6 +133,37 @@ def test_ctrl_c_then_resume_is_bit_identical(recipe_file, full_run, tmp_path, mo
     assert len(rows_res) == len(rows_full)
 
 
+def test_damaged_rrd_frame_is_caught_by_its_checksum(full_run, tmp_path):
+    """Bytes flipped inside a frame's payload can decode to wrong numbers (the RRD format has no
+    checksum of its own).  Each frame carries a CRC-32 of what a reader gets back: the damaged
+    frame is reported and skipped, and the frames read are the recorded ones, bit for bit."""
+    from mcaframe.replay import open_recording
+    good = list(read_frames(full_run / "run.rrd"))
+    data = (full_run / "run.rrd").read_bytes()
+    bad = tmp_path / "bad.rrd"
+    found = None
+    for off in range(len(data) // 3, len(data) - 64, 997):
+        d = bytearray(data)
+        for k in range(8):
+            d[off + k] ^= 0x5A
+        bad.write_bytes(bytes(d))
+        rec = open_recording(bad)
+        try:
+            frames = list(rec.frames())
+        except Exception:              # this damage broke the decoding: reported as before
+            continue
+        if rec.damaged_frames:
+            found = (rec, frames)
+            break
+    assert found is not None, "no offset gave a frame that decodes but is damaged"
+    rec, frames = found
+    assert "checksum" in rec.notice and len(frames) == len(good) - len(rec.damaged_frames)
+    by_step = {g["step"]: g for g in good}
+    for f in frames:
+        for k, v in f["fields"].items():
+            np.testing.assert_array_equal(v, by_step[f["step"]]["fields"][k])
+
+
 def test_kill_9_leaves_a_replayable_mcap(recipe_file, tmp_path):
     out = tmp_path / "killed"
     rec = recipe_file.read_text().replace('strain = 0.01', 'strain = 0.2') \

@@ -67,6 +67,23 @@ def element_fields(snap: Snapshot) -> dict[str, np.ndarray]:
     return {k: out[k] for k in ELEMENT_FIELDS}
 
 
+def frame_crc(xy: np.ndarray, fields: dict, names, time_s: float, event: str,
+              scalars_json: str) -> int:
+    """CRC-32 of one recorded frame, over exactly what a reader gets back: the float32
+    positions ``xy`` (N, 2), the float32 ``fields`` named in ``names`` (in that order), the time,
+    the event and the scalar record's JSON text.  The Rerun recorder stores it with the frame
+    and replay recomputes it, so that a damaged file cannot pass for a good one (the RRD format
+    itself carries no checksum; MCAP chunks do)."""
+    import zlib
+
+    c = zlib.crc32(np.ascontiguousarray(xy, np.float32).tobytes())
+    for k in names:
+        c = zlib.crc32(np.ascontiguousarray(fields[k], np.float32).tobytes(), c)
+    c = zlib.crc32(np.float64(time_s).tobytes(), c)
+    c = zlib.crc32(event.encode("utf-8"), c)
+    return zlib.crc32(scalars_json.encode("utf-8"), c)
+
+
 def _need(el: dict, key: str):
     try:
         return el[key]

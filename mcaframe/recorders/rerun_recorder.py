@@ -34,7 +34,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from mcaframe.recorders.base import (ELEMENT_FIELDS, Recorder, element_fields, option,
+from mcaframe.recorders.base import (ELEMENT_FIELDS, Recorder, element_fields, frame_crc, option,
                                      run_info_strings, scalar_record)
 from mcaframe.snapshot import Snapshot
 
@@ -199,9 +199,12 @@ class RerunRecorder(Recorder):
         lo, hi = self.color_range if self.color_range else (None, None)
         colors = colorize(fields[self.color_by], self._lut, lo, hi)
         anyv = {k: pa.array(fields[k]) for k in ANY_FIELDS}
+        sj = json.dumps(srec)
         anyv["time_s"] = pa.array([float(snapshot.time)], pa.float64())
         anyv["event"] = pa.array([str(snapshot.event)], pa.string())
-        anyv["scalars_json"] = pa.array([json.dumps(srec)], pa.string())
+        anyv["scalars_json"] = pa.array([sj], pa.string())
+        anyv["crc32"] = pa.array([frame_crc(pos, fields, ANY_FIELDS, float(snapshot.time),
+                                            str(snapshot.event), sj)], pa.uint32())
         rec.log(ENTITY_ELEMENTS, rr.Points2D(pos, colors=colors), rr.AnyValues(**anyv))
 
         for k, v in srec.items():
