@@ -82,13 +82,13 @@ class Recipe:
                     raise UserError("missing key", file=self.source, key=key,
                                     allowed=f"{p.doc}, a value in {p.allowed()}")
                 return None
-            return float(p.default)
+            return int(p.default) if p.integer else float(p.default)
         raw = tab[p.name]
         v = to_si(raw, p.unit, source=self.source, key=key)
         if not p.in_range(v):
             raise UserError("value out of range", file=self.source, key=key, value=raw,
                             allowed=p.allowed())
-        return v
+        return int(v) if p.integer else v
 
     def material(self) -> dict[str, float]:
         tab = self.section("material")

@@ -230,6 +230,9 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
     summary = {"scene": scene.name, "status": status}
     if rows:
         summary.update(scene.summarize(integ, rows))
+        if status != "completed" and "regime" in summary:
+            summary["regime_note"] = (f"from a run that ended '{status}' at step {integ.step} of "
+                                      f"{nsteps}: the pass is not complete")
     summary["energy"] = integ.energies()
     done = integ.step - step0
     summary["run"] = {"steps": integ.step, "dt_s": integ.dt, "simulated_time_s": integ.t,
@@ -242,6 +245,10 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
     summary["laws"] = integ.model.describe()
     summary["versions"] = {"mcaframe": __version__, "plugins": plugin_versions()}
     summary["recipe"] = recipe.resolved()
+    # every value the run used, defaults included, in SI (the recipe above holds only what it
+    # says; the laws' values are under "laws")
+    summary["resolved"] = {"scene": {"type": scene.name, **scene.p}, "material": dict(scene.material),
+                           "run": dict(opts)}
     summary["recipe_source"] = recipe.source
     summary["overrides"] = recipe.overrides
     if rows:
