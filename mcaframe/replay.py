@@ -426,9 +426,8 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
         raise UserError("Rerun file without an 'elements' entity: not a recording mcaframe can replay",
                         file=str(rec.path), value=sorted(rec.channels) or None)
     rows.sort(key=lambda t: t[0])       # row ids (TUIDs) sort in logging order
-    from mcaframe.recorders.base import ELEMENT_FIELDS, frame_crc
+    from mcaframe.recorders.base import ELEMENT_FIELDS, NON_POSITION_FIELDS as crc_names, frame_crc
     order = {k: i for i, k in enumerate(ELEMENT_FIELDS)}
-    crc_names = [f for f in ELEMENT_FIELDS if f not in ("x", "y")]
     recorded = 0     # frames in the file, damaged ones included
 
     def cell(rb, name, i):

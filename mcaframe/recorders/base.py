@@ -36,6 +36,9 @@ ELEMENT_FIELDS: tuple[str, ...] = (
     "eps_p", "seq", "sm", "body", "fragment",
 )
 
+#: The recorded fields other than the positions (which formats store as points).
+NON_POSITION_FIELDS: tuple[str, ...] = tuple(f for f in ELEMENT_FIELDS if f not in ("x", "y"))
+
 #: Keys of a frame's scalar record that are not taken from ``snapshot.scalars``.
 RESERVED_SCALAR_KEYS = ("step", "time", "event")
 

@@ -34,13 +34,13 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from mcaframe.recorders.base import (ELEMENT_FIELDS, Recorder, element_fields, frame_crc, option,
-                                     run_info_strings, scalar_record)
+from mcaframe.recorders.base import (ELEMENT_FIELDS, NON_POSITION_FIELDS, Recorder, element_fields,
+                                     frame_crc, option, run_info_strings, scalar_record)
 from mcaframe.snapshot import Snapshot
 
 ENTITY_ELEMENTS, ENTITY_BONDS, ENTITY_SCALARS = "elements", "bonds", "scalars"
 #: Element fields stored as AnyValues on ``elements`` (x, y are the Points2D positions).
-ANY_FIELDS: tuple[str, ...] = tuple(f for f in ELEMENT_FIELDS if f not in ("x", "y"))
+ANY_FIELDS = NON_POSITION_FIELDS
 APPLICATION_ID = "mcaframe"
 
 
