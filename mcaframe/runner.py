@@ -67,11 +67,13 @@ def build(recipe: Recipe):
 class Progress:
     """One line on stderr every few seconds: step, percent, element-steps/s, ETA."""
 
-    def __init__(self, n_elements: int, enabled: bool = True, every_s: float = 2.0):
+    def __init__(self, n_elements: int, enabled: bool = True, every_s: float = 2.0,
+                 stops_early: str = ""):
         self.n = n_elements
         self.enabled = enabled
         self.every = every_s
         self.last = -1e9
+        self.stops_early = stops_early
 
     def __call__(self, done: int, total: int, elapsed: float, force: bool = False):
         if not self.enabled:
@@ -83,8 +85,9 @@ class Progress:
         rate = done / elapsed if elapsed > 0 else 0.0
         eta = (total - done) / rate if rate > 0 else float("nan")
         eta_s = "--:--" if not math.isfinite(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
+        bound = f" at most (sooner {self.stops_early})" if self.stops_early else ""
         print(f"  step {done:>9d}/{total} ({100.0 * done / max(total, 1):5.1f} %)  "
-              f"{rate * self.n:9.3e} element-steps/s  ETA {eta_s}", file=sys.stderr, flush=True)
+              f"{rate * self.n:9.3e} element-steps/s  ETA {eta_s}{bound}", file=sys.stderr, flush=True)
 
 
 def _atomic_json(path: Path, data: dict):
@@ -150,7 +153,7 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
     csv_path = out / "load_curve.csv"
     fcsv = open(csv_path, "w", newline="", encoding="utf-8")
     writer = None
-    prog = Progress(integ.sys.n, progress and not quiet)
+    prog = Progress(integ.sys.n, progress and not quiet, stops_early=scene.stops_early)
     status = "completed"
     t_run = time.perf_counter()
     step0 = integ.step

@@ -25,6 +25,9 @@ class Scene:
     doc = ""
     params: tuple[Parameter, ...] = ()
     needs: tuple[str, ...] = ()          # law families the scene cannot do without
+    # when the run may end before total_steps (e.g. "when the specimen separates"): the
+    # progress line then gives its ETA as an upper bound
+    stops_early = ""
 
     def __init__(self, recipe, material: dict[str, float], model=None):
         self.recipe = recipe

@@ -84,6 +84,7 @@ def _smooth_ramp_disp(t, tr, V):
 class PullOff(Scene):
     name = "pulloff"
     doc = __doc__
+    stops_early = "once the blocks have separated"
     needs = ("adhesion",)
     params = (
         Parameter("columns", "1", integer=True, doc="elements per row (period Lx = columns d)", default=8, lo=4, hi=4000),

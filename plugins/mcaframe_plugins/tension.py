@@ -51,6 +51,7 @@ from mcaframe.scenes import columns, Scene, linear_fit
 class Tension(Scene):
     name = "tension"
     doc = __doc__
+    stops_early = "when the specimen separates"
     params = (
         Parameter("columns", "1", integer=True, doc="elements per row (grips included; the loading axis)", default=48,
                   lo=8, hi=4000),
