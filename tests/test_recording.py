@@ -555,3 +555,18 @@ def test_checkpoint_foreign_files_are_user_errors(tmp_path):
     for name in ("junk.h5", "other.h5", "missing.h5"):
         with pytest.raises(UserError):
             read_checkpoint(tmp_path / name)
+
+
+def test_truncated_checkpoint_is_reported_as_damaged(tmp_path):
+    """A checkpoint cut short (a partial copy) is named damaged or truncated, not 'not HDF5'."""
+    groups = {"elements": {"x": np.linspace(0.0, 1.0, 5000)}}
+    path = tmp_path / "ck.h5"
+    write_checkpoint(path, groups, {"step": 1})
+    data = path.read_bytes()
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(UserError, match="damaged or truncated"):
+        read_checkpoint(cut)
+    (tmp_path / "junk.h5").write_bytes(b"not hdf5 at all")
+    with pytest.raises(UserError, match="not an HDF5 file"):
+        read_checkpoint(tmp_path / "junk.h5")

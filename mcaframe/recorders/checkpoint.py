@@ -111,6 +111,14 @@ def read_checkpoint(path) -> tuple[dict[str, dict[str, np.ndarray]], dict]:
     try:
         f5 = h5py.File(path, "r")
     except OSError as e:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+        if head == b"\x89HDF\r\n\x1a\n":
+            # an HDF5 file that the library cannot open: cut short or damaged (checkpoints are
+            # written atomically, so this is a copy or a disk fault, not a crash of the run)
+            raise UserError(f"damaged or truncated HDF5 checkpoint ({e})", file=str(path),
+                            allowed="an intact checkpoint; the run writes each one whole "
+                                    "(temporary file, then rename)") from None
         raise UserError(f"not an HDF5 file, cannot read it as a checkpoint ({e})", file=str(path)) from None
     try:
         with f5:
