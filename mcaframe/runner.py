@@ -222,11 +222,7 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
                 record(integ, "final", rows[-1])
             except Exception as e:
                 print(f"warning: final frame: {e}", file=sys.stderr)
-        for r in recs:
-            try:
-                r.close()
-            except Exception as e:  # a recorder failing must not lose the results
-                print(f"warning: closing recorder {type(r).__name__}: {e}", file=sys.stderr)
+        _close_all(recs)        # a recorder failing to close must not lose the results
     if cad.checkpoint_path is not None:
         write_run_checkpoint(cad.checkpoint_path, recipe, scene, integ)
     wall = time.perf_counter() - t_run
@@ -358,7 +354,7 @@ def _close_all(recs) -> None:
     for r in recs:
         try:
             r.close()
-        except Exception as e:  # closing must not hide the error that got us here
+        except Exception as e:  # closing must not hide the results or the error that got us here
             print(f"warning: closing recorder {type(r).__name__}: {e}", file=sys.stderr)
 
 
