@@ -99,7 +99,9 @@ class Recording:
         self.truncated: bool = False
         self.summary_damaged: bool = False       # MCAP: data complete, index/footer damaged
         self.damaged_at: int | None = None       # MCAP: byte offset of an unreadable record mid-file
-        self.damaged_frames: list[int] = []      # RRD: frames that fail their checksum (skipped)
+        self.damaged_frames: list[int] = []      # frames skipped as damaged (recorded numbers)
+        self.damaged_chunks: list[dict] = []     # MCAP: skipped stretches (offset, bytes, steps)
+        self.read_error: BaseException | None = None   # MCAP: why reading stopped early
         self.notice: str | None = None
         self.n_frames: int | None = None
         self.last_frame: dict | None = None
@@ -131,7 +133,20 @@ class Recording:
                            f"{n} frames were read, but tools that seek (Foxglove) may refuse the file")
         else:
             self.notice = None
-        if self.damaged_frames:
+        if self.damaged_chunks:
+            where = "; ".join(f"byte {c['offset']}" + (f", steps {c['steps'][0]}..{c['steps'][1]}"
+                                                       if c["steps"] else "")
+                              for c in self.damaged_chunks[:5])
+            more = " ..." if len(self.damaged_chunks) > 5 else ""
+            lost = self.damaged_frames
+            lost_text = ("recorded frames " + ", ".join(map(str, lost[:10]))
+                         + (" ..." if len(lost) > 10 else "") + " are lost" if lost
+                         else "no frame is lost")
+            text = (f"notice: {self.path.name} is damaged: {len(self.damaged_chunks)} chunk(s) "
+                    f"fail their checksum and were skipped (at {where}{more}); {lost_text}; the "
+                    f"other {n} frames were read and pass their chunks' checksums")
+            self.notice = text if self.notice is None else self.notice + "\n" + text
+        elif self.damaged_frames:
             bad = ", ".join(map(str, self.damaged_frames[:10])) + (" ..." if len(self.damaged_frames) > 10 else "")
             text = (f"notice: {self.path.name} is damaged: {len(self.damaged_frames)} frame(s) fail "
                     f"their checksum and were skipped (recorded frame numbers {bad}); the other "
@@ -171,7 +186,7 @@ def read_frames(path) -> Iterator[dict]:
 
     def gen():
         yield from rec.frames()
-        if rec.truncated or rec.damaged_frames:
+        if rec.truncated or rec.damaged_frames or rec.damaged_chunks:
             warnings.warn(rec.notice, TruncatedRecordingWarning, stacklevel=2)
 
     return gen()
@@ -227,10 +242,158 @@ def _decode_bonds(data: bytes) -> np.ndarray | None:
     return None
 
 
+_MCAP_OPCODES = frozenset(range(0x01, 0x10))   # Header .. DataEnd
+_CHUNK_MIN_BODY = 40     # a chunk's fixed fields: 3 x u64 times/size, u32 CRC, two lengths
+
+
+class _LostChunk:
+    """Yielded by :func:`_mcap_records` where a damaged stretch of the file was skipped."""
+
+
+def _mcap_parse(buf: bytes):
+    """One top-level MCAP record (header included) parsed by the ``mcap`` library; chunks are
+    returned whole."""
+    import io
+
+    from mcap.stream_reader import StreamReader
+
+    return next(StreamReader(io.BytesIO(buf), skip_magic=True, emit_chunks=True).records)
+
+
+def _mcap_chunk_records(buf: bytes):
+    """The records of the chunk record ``buf``, its CRC checked (raises when it fails)."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import breakup_chunk
+
+    chunk = _mcap_parse(buf)
+    if not isinstance(chunk, Chunk):
+        raise ValueError("not a chunk")
+    return chunk, breakup_chunk(chunk, validate_crc=True)
+
+
+def _mcap_next_chunk(mm, start: int, size: int) -> int | None:
+    """Offset of the first chunk at or after ``start`` that parses and passes its CRC (a
+    resynchronisation point after damaged framing), or None."""
+    c = start
+    while True:
+        c = mm.find(b"\x06", c, size - 9)
+        if c < 0:
+            return None
+        length = struct.unpack_from("<Q", mm, c + 1)[0]
+        if _CHUNK_MIN_BODY <= length <= size - c - 9:
+            try:
+                chunk, _ = _mcap_chunk_records(mm[c:c + 9 + length])
+                if chunk.uncompressed_crc != 0:
+                    return c
+            except KeyboardInterrupt:
+                raise
+            except Exception:         # noqa: BLE001 -- not a chunk: keep looking
+                pass
+        c += 1
+
+
+def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
+    """The MCAP records of the file in order, chunks broken up into their records with their CRCs
+    checked.  Damage does not end the reading: a chunk that fails its CRC or does not decode is
+    skipped and reading goes on at the record after it; where the record framing itself is
+    damaged, at the next chunk that passes its CRC.  Each skipped stretch is listed in
+    ``rec.damaged_chunks`` (byte offset where it starts, its length, the steps it held when its
+    header reads) and marked by a :class:`_LostChunk` in the stream.  Sets ``rec.complete`` at
+    the data end, ``rec.summary_damaged`` when the summary after it does not read to the
+    footer; a file that ends inside a record (a torn tail) just ends."""
+    import mmap
+
+    from mcap.records import Chunk, DataEnd, Footer
+
+    if size < len(MCAP_MAGIC):
+        rec.read_error = EOFError("file shorter than the MCAP magic")
+        return
+    mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    try:
+        if mm[:len(MCAP_MAGIC)] != MCAP_MAGIC:
+            rec.read_error = ValueError("no MCAP magic at the start")
+            return
+        pos = len(MCAP_MAGIC)
+        in_summary = False
+        while pos < size:
+            if pos + 9 > size:
+                rec.read_error = EOFError(f"the file ends inside a record header at byte {pos}")
+                break                                  # torn tail
+            opcode, length = struct.unpack_from("<BQ", mm, pos)
+            end = pos + 9 + length
+            if opcode not in _MCAP_OPCODES or end > size:
+                if in_summary:
+                    break
+                nxt = _mcap_next_chunk(mm, pos + 1, size)
+                if nxt is None:
+                    if opcode not in _MCAP_OPCODES:    # not a torn tail: damage near the end
+                        rec.damaged_at = pos
+                        rec.read_error = ValueError(f"invalid MCAP opcode {opcode:#x} at byte {pos}")
+                    else:                              # torn tail
+                        rec.read_error = EOFError(f"the file ends inside the record at byte {pos}")
+                    break
+                rec.damaged_chunks.append({"offset": pos, "bytes": nxt - pos, "steps": None})
+                yield _LostChunk()
+                pos = nxt
+                continue
+            buf = mm[pos:end]
+            try:
+                if opcode == 0x06:
+                    _, records = _mcap_chunk_records(buf)
+                else:
+                    records = [_mcap_parse(buf)]
+            except KeyboardInterrupt:
+                raise
+            except Exception:   # noqa: BLE001 -- a damaged record: skip it, go on after it
+                if in_summary:
+                    break
+                steps = None
+                if opcode == 0x06:
+                    try:
+                        ch = _mcap_parse(buf)
+                        steps = (int(ch.message_start_time), int(ch.message_end_time))
+                    except Exception:   # noqa: BLE001 -- its header is damaged too
+                        pass
+                rec.damaged_chunks.append({"offset": pos, "bytes": end - pos, "steps": steps})
+                yield _LostChunk()
+                pos = end
+                continue
+            pos = end
+            for r in records:
+                if isinstance(r, DataEnd):
+                    rec.complete = True       # all data is here; the summary section follows
+                    in_summary = True
+                elif isinstance(r, Footer):
+                    if mm[pos:pos + len(MCAP_MAGIC)] != MCAP_MAGIC:
+                        rec.summary_damaged = True     # the closing magic is cut or damaged
+                    return
+                elif not isinstance(r, Chunk):
+                    yield r
+        if in_summary:
+            rec.summary_damaged = True    # the data is complete; only the index is damaged
+    finally:
+        mm.close()
+
+
+def _mcap_summary_channels(path) -> tuple[dict, dict]:
+    """Schemas and channels by id from the file's summary section (({}, {}) when it does not
+    read): they are repeated there, so messages stay readable when the chunk that first defined
+    their channel is damaged."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as fh:
+            summ = make_reader(fh).get_summary()
+        return (dict(summ.schemas), dict(summ.channels)) if summ is not None else ({}, {})
+    except KeyboardInterrupt:
+        raise
+    except Exception:                     # noqa: BLE001 -- no usable summary
+        return {}, {}
+
+
 def _mcap_frames(rec: Recording) -> Iterator[dict]:
     from google.protobuf.message import DecodeError
-    from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Message, Metadata, Schema, Statistics
 
     size = rec.path.stat().st_size
     schemas: dict[int, Any] = {}
@@ -238,30 +401,24 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
     rec.channels, rec.metadata = {}, {}
     rec.truncated, rec.complete, rec.summary_damaged = False, False, False
     rec.damaged_at = None
+    rec.damaged_chunks, rec.damaged_frames, rec.read_error = [], [], None
     ours = False
     elements_ch: int | None = None
     pending_scalars: dict[int, dict] = {}
     latest_scalars: dict | None = None
     bonds: np.ndarray | None = None
     index = 0
-    error: BaseException | None = None
+    seen: set[int] = set()                 # sequence numbers of the frames read
+    recorded_frames: int | None = None     # from the summary's statistics, when it is intact
+    summary_channels = None
 
     with open(rec.path, "rb") as fh:
-        reader = StreamReader(fh, validate_crcs=True, record_size_limit=max(size, 1024))
-        records = reader.records
-        while True:
-            try:
-                r = next(records)
-            except StopIteration:
-                break
-            except KeyboardInterrupt:
-                raise
-            except Exception as e:       # noqa: BLE001 -- a torn or damaged record ends the data
-                error = e
-                pos = fh.tell()
-                if pos < size:            # not at the end: a damaged record, not a torn tail
-                    rec.damaged_at = pos
-                break
+        for r in _mcap_records(rec, fh, size):
+            if isinstance(r, _LostChunk):
+                # a chunk that fails its checksum was skipped: the bonds last read may have
+                # changed in it, so frames show none until the next bond message
+                bonds = None
+                continue
             if isinstance(r, Schema):
                 schemas[r.id] = r
             elif isinstance(r, Channel):
@@ -273,20 +430,27 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                 if r.name == "mcaframe":
                     rec.metadata = dict(r.metadata)
                     ours = rec.metadata.get("format", "").startswith("mcaframe")
-            elif isinstance(r, DataEnd):
-                rec.complete = True       # all data is here; the summary section follows
-                try:
-                    for r in records:     # ends after the footer and the closing magic
-                        pass
-                    if not isinstance(r, Footer):
-                        raise EOFError("no footer")
-                except KeyboardInterrupt:
-                    raise
-                except Exception:         # noqa: BLE001 -- only the index is damaged
-                    rec.summary_damaged = True
-                break
+            elif isinstance(r, Statistics):
+                el = next((c for c, ch in channels.items() if ch.topic == "/elements"), None)
+                if el is not None and el in r.channel_message_counts:
+                    recorded_frames = int(r.channel_message_counts[el])
             elif isinstance(r, Message):
                 ch = channels.get(r.channel_id)
+                if ch is None and rec.damaged_chunks:
+                    # its channel was defined in a skipped chunk: the summary repeats it
+                    if summary_channels is None:
+                        summary_channels = _mcap_summary_channels(rec.path)
+                    sch_ch = summary_channels[1].get(r.channel_id)
+                    if sch_ch is not None:
+                        ch = channels[r.channel_id] = sch_ch
+                        sch = summary_channels[0].get(sch_ch.schema_id)
+                        if sch is not None:
+                            schemas.setdefault(sch.id, sch)
+                        rec.channels.setdefault(ch.topic, {"schema": sch.name if sch else "",
+                                                           "count": 0,
+                                                           "encoding": ch.message_encoding})
+                    else:
+                        continue          # lost with its chunk's frames (reported)
                 if ch is None:
                     raise UserError(f"damaged MCAP: message on unknown channel {r.channel_id}",
                                     file=str(rec.path))
@@ -312,6 +476,7 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                         else:
                             step, time, event, scalars = r.log_time, t_ns * 1e-9, "cadence", {}
                         frame = _frame(index, step, time, event, fields, scalars, bonds)
+                        seen.add(int(r.sequence))
                     elif ch.topic == "/scalars" and ch.message_encoding == "json":
                         obj = json.loads(r.data)
                         if not isinstance(obj, dict):
@@ -336,6 +501,11 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
 
     if not rec.complete:
         rec.truncated = True
+    if rec.damaged_chunks and ours:
+        # frame numbers (the messages' sequence) that no intact chunk holds
+        top = recorded_frames if recorded_frames is not None else (max(seen) + 1 if seen else 0)
+        rec.damaged_frames = sorted(set(range(top)) - seen)
+    error = rec.read_error
     if elements_ch is None and not ours:
         if error is not None and not channels:
             raise UserError(f"damaged MCAP file, no record could be read ({type(error).__name__}: "
@@ -814,7 +984,8 @@ def summary(path) -> tuple[str, Recording]:
     size = rec.path.stat().st_size
     kind = "MCAP" if rec.format == "mcap" else "Rerun RRD"
     fmt = rec.metadata.get("format")
-    state = "TRUNCATED" if rec.truncated else ("DAMAGED" if rec.damaged_frames else "complete")
+    state = "TRUNCATED" if rec.truncated else ("DAMAGED" if rec.damaged_frames or rec.damaged_chunks
+                                                else "complete")
     fmt_text = f" ({fmt} v{rec.metadata.get('format_version', '?')})" if fmt else ""
     lines = [f"{rec.path}: {kind}{fmt_text}, {_human(size)}, {state}"]
     if last is None:

@@ -253,6 +253,74 @@ def test_truncated_mcap_replays_up_to_cut(tmp_path, capsys):
     assert list(rec.frames()) == [] and "before the first complete frame" in rec.notice
 
 
+def _chunks_with_frames(data: bytes):
+    """(offset, length, frame numbers of the /elements messages inside) of every chunk, read
+    from the official index and the official chunk decoder of the intact file."""
+    import io
+
+    from mcap.reader import make_reader
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    summ = make_reader(io.BytesIO(data)).get_summary()
+    el_id = next(c for c, ch in summ.channels.items() if ch.topic == "/elements")
+    out = []
+    for ci in sorted(summ.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        buf = data[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]
+        chunk = next(StreamReader(io.BytesIO(buf), skip_magic=True, emit_chunks=True).records)
+        seqs = [r.sequence for r in breakup_chunk(chunk, validate_crc=True)
+                if getattr(r, "channel_id", None) == el_id and hasattr(r, "sequence")]
+        out.append((ci.chunk_start_offset, ci.chunk_length, seqs))
+    return out
+
+
+@pytest.mark.parametrize("where, how", [("middle", "payload"), ("middle", "opcode"),
+                                        ("middle", "length"), ("first", "payload")])
+def test_damaged_mcap_chunk_is_skipped_and_the_rest_read(tmp_path, capsys, where, how):
+    """A chunk damaged in the middle of a complete file (flipped bytes in its compressed data,
+    or in its record header) fails its CRC, or breaks the record framing: it is reported where
+    it starts, its frames are listed as lost, and every frame in the intact chunks after it is
+    read, bit for bit as recorded.  The first chunk also defines the channels (the summary
+    repeats them)."""
+    snaps = make_run(n=200, frames=20, seed=4, break_at=(3, 9, 15))
+    full = record(McapRecorder, tmp_path / "full.mcap", snaps, {"chunk_bytes": 4096})
+    data = full.read_bytes()
+    chunks = _chunks_with_frames(data)
+    with_frames = [k for k, c in enumerate(chunks) if c[2]]
+    k = with_frames[len(with_frames) // 2] if where == "middle" else 0
+    off, length, lost = chunks[k]
+    d = bytearray(data)
+    if how == "payload":
+        for b in range(16):
+            d[off + length // 2 + b] ^= 0x5A
+    elif how == "opcode":
+        d[off] = 0xEE
+    else:                                           # the record's length field
+        d[off + 1:off + 9] = (len(data) * 7).to_bytes(8, "little")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(d))
+    rec = replay.open_recording(bad)
+    frames = list(rec.frames())
+    keep = [s for i, s in enumerate(snaps) if i not in set(lost)]
+    assert [f["step"] for f in frames] == [s.step for s in keep]
+    for fr, s in zip(frames, keep):
+        exp = expected_fields(s)
+        for f in FIELDS:
+            assert same_bits(fr["fields"][f], exp[f]), (fr["step"], f)
+        assert fr["time"] == s.time
+        # bonds after the lost chunk: unknown until the next bond message, never a stale set
+        assert fr["bonds"] is None or np.array_equal(fr["bonds"], expected_bond_array(s))
+    assert rec.damaged_frames == sorted(lost)
+    assert rec.damaged_chunks[0]["offset"] == off and not rec.truncated
+    assert f"byte {off}" in rec.notice and "skipped" in rec.notice
+    if lost:
+        assert f"recorded frames {lost[0]}" in rec.notice
+    with pytest.warns(replay.TruncatedRecordingWarning):
+        assert len(list(replay.read_frames(bad))) == len(keep)
+    assert replay.main(["replay", str(bad)]) == 0
+    out = capsys.readouterr().out
+    assert "DAMAGED" in out and f"frames: {len(keep)}" in out
+
+
 def test_truncated_rrd_replays_up_to_cut(tmp_path):
     snaps = make_run(n=2000, frames=12, seed=5)
     full = record(RerunRecorder, tmp_path / "full.rrd", snaps, {"flush_seconds": 1e-6})
