@@ -816,9 +816,13 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             e0 = S * Ri * ((sa * sa + ta * ta) / (4.0 * Gi)) + S * Rj * ((sb * sb + tb * tb) / (4.0 * Gj))
                             PI[QSTATE, p] = UNBONDED
                             st = UNBONDED
-                            if sa + sb > 0.0:
+                            # the broken bond follows the contact rules of pass 4: an unbonded pair in
+                            # contact carries tension up to the adhesion traction at zero gap, so it
+                            # opens only beyond it (opening below it would raise its stress to the
+                            # traction: negative fracture energy)
+                            cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
+                            if sa > cap or sb > cap:
                                 # a crack opens: gap from zero, traction of the adhesion law
-                                cap = trac_fn(0.0, ad_p) if adh_active(EI[IBODY, i], EI[IBODY, j], ctrl) else 0.0
                                 PI[QSUB, p] = OPEN
                                 PF[PGAP, p] = 0.0
                                 sa = cap
