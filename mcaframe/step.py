@@ -42,6 +42,7 @@ Numba freezes them at compile time and removes the branches of families that are
 import math
 
 import numba as nb
+import numpy as np
 
 from mcaframe.layout import (
     AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
@@ -128,6 +129,48 @@ RTB = PTA if EQUAL_HALVES else PTB
 # whole call because, without a fracture law, no bond breaks, and unbonded pairs appear only at
 # neighbour rebuilds, which happen between calls.
 FASTB = UNIFORM and EQUAL_HALVES and not FRAC
+
+
+@nb.njit(inline="always")
+def _min_image_sel(d, L, iL, hL):
+    """_min_image without branches (a select), for the vectorised kinematics: ``L`` the period
+    (1 when none), ``iL`` its inverse, ``hL`` half of it (inf when not periodic).  It rounds
+    d / L as d * (1 / L); the image differs from _min_image's only when d / L + 1/2 lies within
+    an ulp of an integer, i.e. for a pair about half a period long, which no lattice pair is."""
+    e = d - L * math.floor(d * iL + 0.5)
+    return e if abs(d) > hL else d
+
+
+@nb.njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx, hy):
+    """Pass 2 on contiguous rows (a chunk of pairs): from the pair vectors (dxs, dys) the new
+    length rp, its change dr, the unit normal (nx_, ny_) and the axis rotation dphi from the old
+    normal.  Branch-free, so that LLVM vectorises it: the small-angle series for
+    dphi = asin(n_old x n_new) is written for every pair, and the pairs that rotated by more than
+    0.014 rad (dot product <= 0.9999; counted and returned) get atan2 in a fix-up loop, from
+    the cross product left in dphi and the dot product left in ``dots``."""
+    bad = 0
+    for p in range(dxs.shape[0]):
+        dx = _min_image_sel(dxs[p], Lx1, iLx, hx)
+        dy = _min_image_sel(dys[p], Ly1, iLy, hy)
+        r = math.sqrt(dx * dx + dy * dy)
+        ir = 1.0 / r
+        nx = dx * ir
+        ny = dy * ir
+        ox = nx_[p]
+        oy = ny_[p]
+        cr = ox * ny - oy * nx
+        dt_ = ox * nx + oy * ny
+        ok = dt_ > 0.9999
+        bad += 0 if ok else 1
+        # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
+        dphi[p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr)) if ok else cr
+        dots[p] = dt_
+        dr[p] = r - rp[p]
+        rp[p] = r
+        nx_[p] = nx
+        ny_[p] = ny
+    return bad
 
 
 # Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
@@ -293,6 +336,14 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     # every pair bonded (see FASTB; set by the integrator before each call: a check here
     # would be one more parallel region, +14 % compile time of the parallel kernel)
     allb = FASTB and ctrl[C_ALLB] > 0.5
+    # pass 2's periodic images without branches (see _min_image_sel) and its scratch rows
+    Lx1 = Lx if Lx > 0.0 else 1.0
+    Ly1 = Ly if Ly > 0.0 else 1.0
+    iLx = 1.0 / Lx1
+    iLy = 1.0 / Ly1
+    hx = 0.5 * Lx if Lx > 0.0 else math.inf
+    hy = 0.5 * Ly if Ly > 0.0 else math.inf
+    KT = np.empty((3, P))
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -312,31 +363,28 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2,
                                              1.0 / E[EMASS, i], 1.0 / E[EJ, i])
         # ---- 2. pair kinematics -------------------------------------------------------
+        # per chunk: the pair vectors (the indirect loads), then the arithmetic over contiguous
+        # rows in _kinematics_rows, which LLVM vectorises (it does not vectorise a loop that has
+        # both); pairs that rotated by more than the small-angle series covers get atan2 below
+        nbad = 0
         for ch in loop(nch):
             lo, hi = _span(ch, P, nch)
             for p in range(lo, hi):
                 p = _nonneg(p)
                 i = _u(PI[QI, p])
                 j = _u(PI[QJ, p])
-                dx = _min_image(E[EX, j] - E[EX, i], Lx)
-                dy = _min_image(E[EY, j] - E[EY, i], Ly)
-                r = math.sqrt(dx * dx + dy * dy)
-                ir = 1.0 / r
-                nx = dx * ir
-                ny = dy * ir
-                ox = PF[PNX, p]
-                oy = PF[PNY, p]
-                cr = ox * ny - oy * nx
-                dt_ = ox * nx + oy * ny
-                if dt_ > 0.9999:
-                    # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
-                    PF[PDPHI, p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
-                else:
-                    PF[PDPHI, p] = math.atan2(cr, dt_)
-                PF[PDR, p] = r - PF[PRP, p]
-                PF[PRP, p] = r
-                PF[PNX, p] = nx
-                PF[PNY, p] = ny
+                KT[0, p] = E[EX, j] - E[EX, i]
+                KT[1, p] = E[EY, j] - E[EY, i]
+            nbad += _kinematics_rows(KT[0, lo:hi], KT[1, lo:hi], PF[PNX, lo:hi], PF[PNY, lo:hi],
+                                     PF[PDPHI, lo:hi], PF[PDR, lo:hi], PF[PRP, lo:hi],
+                                     KT[2, lo:hi], Lx1, Ly1, iLx, iLy, hx, hy)
+        if nbad > 0:
+            for ch in loop(nch):
+                lo, hi = _span(ch, P, nch)
+                for p in range(lo, hi):
+                    p = _nonneg(p)
+                    if not KT[2, p] > 0.9999:
+                        PF[PDPHI, p] = math.atan2(PF[PDPHI, p], KT[2, p])
         # ---- 3. mean-stress increments (block Jacobi, warm start) ---------------------
         if MANY:
             for it in range(n_iter):

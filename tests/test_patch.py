@@ -129,8 +129,9 @@ def pair_stress_max(sysm):
                np.abs(PF[L.PTA, bonded]).max(), np.abs(PF[L.PTB, bonded]).max())
 
 
+@pytest.mark.parametrize("nsteps, angle", [(1000, 0.1), (10, 0.5)])
 @pytest.mark.parametrize("nu", [0.28, 0.4])
-def test_prescribed_rigid_rotation_is_stress_free(make_block, make_integrator, nu):
+def test_prescribed_rigid_rotation_is_stress_free(make_block, make_integrator, nu, nsteps, angle):
     """Every element centre is moved along the exact rigid rotation (plus a translation) by its
     prescribed velocity, step by step, by 0.1 rad in 1000 steps; the spins are free (they start
     at the body's rate and are driven only by torques).
@@ -139,8 +140,8 @@ def test_prescribed_rigid_rotation_is_stress_free(make_block, make_integrator, n
     ~ ulp(|x| ~ 10 d) ~ 5e-20 m, i.e. a strain noise of ~ 2e-15; summed without cancellation
     over 1000 steps < 2e-12, a stress < 2e-12 * 2 G ~ 3e-13 E.  We allow 1e-10 E.  A rotation
     handled wrongly in the shear kinematics gives tau ~ G * angle ~ 0.04 E (e.g. the implicit-
-    factor inconsistency of formalism section 2.4)."""
-    nsteps, angle = 1000, 0.1
+    factor inconsistency of formalism section 2.4).  The second case turns by 0.05 rad per step,
+    beyond the small-angle series of the axis rotation (0.014 rad): pass 2 takes atan2 there."""
     sysm, integ, omega = _rigid_rotation_setup(make_block, make_integrator, nu, nsteps, angle)
     E = sysm.E
     X0 = np.stack([E[L.EX], E[L.EY]], axis=1).copy()
