@@ -343,7 +343,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     iLy = 1.0 / Ly1
     hx = 0.5 * Lx if Lx > 0.0 else math.inf
     hy = 0.5 * Ly if Ly > 0.0 else math.inf
-    KT = np.empty((3, P))
+    # (with an adhesion law, rows 3 and 4 carry each half's mean-stress change released in pass 4,
+    # which pass 5 books per element)
+    KT = np.empty((5 if ADH else 3, P))
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -375,6 +377,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 j = _u(PI[QJ, p])
                 KT[0, p] = E[EX, j] - E[EX, i]
                 KT[1, p] = E[EY, j] - E[EY, i]
+                if ADH:
+                    KT[3, p] = 0.0
+                    KT[4, p] = 0.0
             nbad += _kinematics_rows(KT[0, lo:hi], KT[1, lo:hi], PF[PNX, lo:hi], PF[PNY, lo:hi],
                                      PF[PDPHI, lo:hi], PF[PDR, lo:hi], PF[PRP, lo:hi],
                                      KT[2, lo:hi], Lx1, Ly1, iLx, iLy, hx, hy)
@@ -578,6 +583,13 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     rel_b = S * E[ERAD, j] / (4.0 * Gj) * (s_old_b * s_old_b - sig * sig
                                                           - kj * (smj * smj - smj2 * smj2))
                     e_rel += rel_a + rel_b
+                    if ADH:
+                        # each half's share of its element's mean-stress change: two halves of
+                        # one element released in the same step change it together, and pass 5
+                        # books the cross term of the -(A/w_p) sigma_m^2 energy that the two
+                        # bookings above, each from the same sigma_m, leave out
+                        KT[3, p] = smi2 - smi
+                        KT[4, p] = smj2 - smj
                     PF[PSA, p] = sig
                     PF[PTA, p] = 0.0
                     if not EQUAL_HALVES:
@@ -690,6 +702,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         acc[AREL] += e_rel
         # ---- 5. element stress, mean stress, von Mises, plastic return ------------------
         e_plas = 0.0
+        e_relx = 0.0
         # (the step is known to be the call's last here unless a bond breaks in pass 6, which
         # needs a fracture law, and then this pass runs every step)
         stress_now = STRESS_EACH_STEP or step == nsteps - 1 or moved > 0
@@ -713,6 +726,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     t_t2 = 0.0
                     t_n = 0
                     srw = 0.0      # S R of this element's halves (equal for all its pairs)
+                    rsum = 0.0     # mean-stress changes of the halves released in pass 4
+                    rsq = 0.0
+                    rw = 0.0
                     for k in range(_u(off[i]), _u(off[i + 1])):
                         p, side = _adjacent(adj, k)
                         st = PI[QSTATE, p]
@@ -736,6 +752,11 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         syy += w * (s * nyy + tau * nxy)
                         sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
                         ssum += s
+                        if ADH and MANY and st == UNBONDED:
+                            dlt = KT[3, p] if side == 0 else KT[4, p]
+                            rsum += dlt
+                            rsq += dlt * dlt
+                            rw = Ri * w
                         if st == BONDED or PI[QSUB, p] == TOUCHING:
                             e_own = PF[PEA, p] if side == 0 else PF[PEB, p]
                             esum += e_own
@@ -746,6 +767,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                                 t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
                                 t_n += 1
                                 srw = Ri * w
+                    if ADH and MANY and rsq > 0.0:
+                        # the release of pass 4 booked each half with the mean stress before the
+                        # step; together they change sigma_m by rsum, and the energy
+                        # -(S R A / (4 G w_p)) sigma_m^2 by the cross term as well (exact:
+                        # (rsum^2 - rsq) times that factor)
+                        e_relx += rw * MAT[mi, MA] / (4.0 * Gi * MAT[mi, MWP]) * (rsum * rsum - rsq)
                     sxx *= rv
                     syy *= rv
                     sxy *= rv
@@ -801,6 +828,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     else:
                         E[EEFREE, i] = 0.0
         acc[APLAS] += e_plas
+        acc[AREL] += e_relx
         # ---- 6. plastic scaling of pair halves, fracture, pair forces -------------------
         nbroken = 0
         e_frac = 0.0

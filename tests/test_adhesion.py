@@ -119,17 +119,19 @@ def strong_1nm(d="25 um"):
 
 def test_dugdale_1nm_release_booking_leaves_a_small_residual():
     """Strong adhesion at 1 nm: the release of the halves' elastic energy is booked
-    (``adhesion_release``, ~80 % of the work of separation here), so the balance residual is a
-    small part of it.  Measured: residual 0.92 % of W_ext at d = 25 um, 1.15 % at 12.5 um, i.e.
-    15-20 % of the booked release; see the strict xfail below for the part not yet booked."""
+    (``adhesion_release``, ~95 % of the work of separation here), so the balance residual is a
+    small part of it.  Measured: residual +0.19 % of W_ext at d = 25 um, -0.11 % at 12.5 um, i.e.
+    3.2 % and 1.8 % of the booked release.  Before the cross term of two halves of one element
+    released in the same step was booked (pass 5), it was 0.92 % and 1.15 % of W_ext, 15-20 % of
+    the release; see the strict xfail below for what is left."""
     for d in ("25 um", "12.5 um"):
         s = strong_1nm(d)
         e = s["energy"]
-        assert abs(e["balance_residual"]) < 0.3 * e["adhesion_release"], d
+        assert abs(e["balance_residual"]) < 0.06 * e["adhesion_release"], d
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: 15-20 % of a Dugdale pair's release energy "
-                   "at 1 nm is not booked (residual ~1 % of W_ext at 460 MPa)")
+@pytest.mark.xfail(strict=True, reason="known gap: 2-3 % of a Dugdale pair's release energy at "
+                   "1 nm is not booked (residual 0.19 % of W_ext at 460 MPa, d = 25 um)")
 def test_dugdale_1nm_strong_adhesion_balance_closes():
     """Where every energy is booked, 10 mean-stress sweeps close the balance to ~1e-4 of W_ext
     (elastic tension, weak adhesion): the strong 1 nm case should too."""
@@ -155,9 +157,10 @@ def test_dugdale_1nm_strong_adhesion_is_strength_controlled():
     x25 = s25["work_of_separation_J_m2"] - wl
     x12 = s12["work_of_separation_J_m2"] - wl
     assert x25 / x12 == pytest.approx(2.0, rel=0.1)
-    # and the core books most of it as the release (measured 80-85 %)
+    # and the core books it as the release (measured 96.9 % and 101.8 % of the excess; 80-85 %
+    # before the cross term of two halves released together was booked)
     for s, x in ((s25, x25), (s12, x12)):
-        assert 0.7 * x < s["energy"]["adhesion_release"] / s["interface_area_m2"] <= x
+        assert s["energy"]["adhesion_release"] / s["interface_area_m2"] == pytest.approx(x, rel=0.05)
 
 
 # --- Lennard-Jones ------------------------------------------------------------------------------
