@@ -102,6 +102,8 @@ class Recording:
         self.damaged_frames: list[int] = []      # frames skipped as damaged (recorded numbers)
         self.damaged_chunks: list[dict] = []     # MCAP: skipped stretches (offset, bytes, steps)
         self.read_error: BaseException | None = None   # MCAP: why reading stopped early
+        self.record_offset: int | None = None    # MCAP: offset of the record being read
+        self.frames_counted: bool = True         # MCAP: lost frames could be counted (ours)
         self.notice: str | None = None
         self.n_frames: int | None = None
         self.last_frame: dict | None = None
@@ -134,16 +136,23 @@ class Recording:
         else:
             self.notice = None
         if self.damaged_chunks:
-            where = "; ".join(f"byte {c['offset']}" + (f", steps {c['steps'][0]}..{c['steps'][1]}"
-                                                       if c["steps"] else "")
-                              for c in self.damaged_chunks[:5])
+            def _where(c):
+                if c["offset"] is None:
+                    return "not located: a damaged record that still parsed"
+                return f"byte {c['offset']}" + (f", steps {c['steps'][0]}..{c['steps'][1]}"
+                                                if c["steps"] else "")
+            where = "; ".join(_where(c) for c in self.damaged_chunks[:5])
             more = " ..." if len(self.damaged_chunks) > 5 else ""
             lost = self.damaged_frames
-            lost_text = ("recorded frames " + ", ".join(map(str, lost[:10]))
-                         + (" ..." if len(lost) > 10 else "") + " are lost" if lost
-                         else "no frame is lost")
-            text = (f"notice: {self.path.name} is damaged: {len(self.damaged_chunks)} chunk(s) "
-                    f"fail their checksum and were skipped (at {where}{more}); {lost_text}; the "
+            if not self.frames_counted:
+                lost_text = "the frames lost cannot be counted (not an mcaframe recording)"
+            elif lost:
+                lost_text = ("recorded frames " + ", ".join(map(str, lost[:10]))
+                             + (" ..." if len(lost) > 10 else "") + " are lost")
+            else:
+                lost_text = "no frame is lost"
+            text = (f"notice: {self.path.name} is damaged: {len(self.damaged_chunks)} damaged "
+                    f"record(s) skipped (checksum or framing; at {where}{more}); {lost_text}; the "
                     f"other {n} frames were read and pass their chunks' checksums")
             self.notice = text if self.notice is None else self.notice + "\n" + text
         elif self.damaged_frames:
@@ -292,15 +301,38 @@ def _mcap_next_chunk(mm, start: int, size: int) -> int | None:
         c += 1
 
 
+def _mcap_index(fh) -> dict[int, tuple[int, int, int]]:
+    """Chunk offset -> (record length, first and last log time) from the summary's chunk
+    index, when the footer and summary read ({} otherwise: a cut file has none)."""
+    from mcap.reader import make_reader
+
+    try:
+        summ = make_reader(fh).get_summary()
+    except KeyboardInterrupt:
+        raise
+    except Exception:                     # noqa: BLE001 -- no usable summary
+        return {}
+    if summ is None:
+        return {}
+    return {int(ci.chunk_start_offset): (int(ci.chunk_length), int(ci.message_start_time),
+                                         int(ci.message_end_time)) for ci in summ.chunk_indexes}
+
+
+_DATA_END = bytes([0x0F]) + (4).to_bytes(8, "little")    # a DataEnd record's opcode and length
+
+
 def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
     """The MCAP records of the file in order, chunks broken up into their records with their CRCs
     checked.  Damage does not end the reading: a chunk that fails its CRC or does not decode is
     skipped and reading goes on at the record after it; where the record framing itself is
-    damaged, at the next chunk that passes its CRC.  Each skipped stretch is listed in
-    ``rec.damaged_chunks`` (byte offset where it starts, its length, the steps it held when its
-    header reads) and marked by a :class:`_LostChunk` in the stream.  Sets ``rec.complete`` at
-    the data end, ``rec.summary_damaged`` when the summary after it does not read to the
-    footer; a file that ends inside a record (a torn tail) just ends."""
+    damaged (an opcode or a length, also one that turns a chunk into another valid record, which
+    the summary's chunk index shows when the file has one), at the next chunk that passes its
+    CRC or that the index names.  Each skipped stretch is listed in ``rec.damaged_chunks`` (byte
+    offset where it starts, its length, the steps it held when its header or the index says) and
+    marked by a :class:`_LostChunk` in the stream; ``rec.record_offset`` is the offset of the
+    record being yielded.  Sets ``rec.complete`` at the data end, ``rec.summary_damaged`` when
+    the summary after it does not read to the footer; a file that ends inside a record (a torn
+    tail) just ends."""
     import mmap
 
     from mcap.records import Chunk, DataEnd, Footer
@@ -308,7 +340,30 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
     if size < len(MCAP_MAGIC):
         rec.read_error = EOFError("file shorter than the MCAP magic")
         return
-    mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    try:
+        mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    except (OSError, ValueError) as e:
+        raise UserError(f"cannot map the file for reading ({e})", file=str(rec.path)) from None
+    index = _mcap_index(fh)
+    starts = sorted(index)
+
+    def resync(after: int) -> int | None:
+        """Where reading goes on after damage at ``after``: the next chunk that passes its CRC
+        or that the index names, else (when the file has an intact summary) the data end."""
+        cands = [c for c in (_mcap_next_chunk(mm, after + 1, size),
+                             next((o for o in starts if o > after), None)) if c is not None]
+        if cands:
+            return min(cands)
+        if index:
+            k = mm.find(_DATA_END, after + 1)
+            return k if k >= 0 else None
+        return None
+
+    def lose(at: int, nxt: int, steps=None):
+        if steps is None and at in index:
+            steps = index[at][1:]
+        rec.damaged_chunks.append({"offset": at, "bytes": nxt - at, "steps": steps})
+
     try:
         if mm[:len(MCAP_MAGIC)] != MCAP_MAGIC:
             rec.read_error = ValueError("no MCAP magic at the start")
@@ -321,10 +376,14 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
                 break                                  # torn tail
             opcode, length = struct.unpack_from("<BQ", mm, pos)
             end = pos + 9 + length
-            if opcode not in _MCAP_OPCODES or end > size:
+            framing_ok = (opcode in _MCAP_OPCODES and end <= size
+                          and (pos not in index or (opcode == 0x06 and end - pos == index[pos][0]))
+                          and (opcode != 0x0F or length == 4)
+                          and (opcode != 0x02 or (in_summary and length == 20)))
+            if not framing_ok:
                 if in_summary:
                     break
-                nxt = _mcap_next_chunk(mm, pos + 1, size)
+                nxt = resync(pos)
                 if nxt is None:
                     if opcode not in _MCAP_OPCODES:    # not a torn tail: damage near the end
                         rec.damaged_at = pos
@@ -332,7 +391,7 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
                     else:                              # torn tail
                         rec.read_error = EOFError(f"the file ends inside the record at byte {pos}")
                     break
-                rec.damaged_chunks.append({"offset": pos, "bytes": nxt - pos, "steps": None})
+                lose(pos, nxt)
                 yield _LostChunk()
                 pos = nxt
                 continue
@@ -348,16 +407,17 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
                 if in_summary:
                     break
                 steps = None
-                if opcode == 0x06:
+                if opcode == 0x06 and pos not in index:
                     try:
                         ch = _mcap_parse(buf)
                         steps = (int(ch.message_start_time), int(ch.message_end_time))
                     except Exception:   # noqa: BLE001 -- its header is damaged too
                         pass
-                rec.damaged_chunks.append({"offset": pos, "bytes": end - pos, "steps": steps})
+                lose(pos, end, steps)
                 yield _LostChunk()
                 pos = end
                 continue
+            rec.record_offset = pos
             pos = end
             for r in records:
                 if isinstance(r, DataEnd):
@@ -371,6 +431,8 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
                     yield r
         if in_summary:
             rec.summary_damaged = True    # the data is complete; only the index is damaged
+        elif rec.read_error is None:
+            rec.read_error = EOFError(f"the file ends at byte {size} before its data end")
     finally:
         mm.close()
 
@@ -452,8 +514,10 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                     else:
                         continue          # lost with its chunk's frames (reported)
                 if ch is None:
-                    raise UserError(f"damaged MCAP: message on unknown channel {r.channel_id}",
-                                    file=str(rec.path))
+                    # no channel of that id anywhere: a damaged record that still parsed
+                    at = rec.record_offset
+                    rec.damaged_chunks.append({"offset": at, "bytes": 0, "steps": None})
+                    continue
                 sch = schemas.get(ch.schema_id)
                 sname = sch.name if sch else ""
                 rec.channels[ch.topic]["count"] += 1
@@ -501,10 +565,14 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
 
     if not rec.complete:
         rec.truncated = True
-    if rec.damaged_chunks and ours:
-        # frame numbers (the messages' sequence) that no intact chunk holds
+    if ours:
+        # frame numbers (the messages' sequence) that no intact record holds; frames missing
+        # with no damaged record found mean damage that still parsed (reported, unlocated)
         top = recorded_frames if recorded_frames is not None else (max(seen) + 1 if seen else 0)
         rec.damaged_frames = sorted(set(range(top)) - seen)
+        if rec.damaged_frames and not rec.damaged_chunks:
+            rec.damaged_chunks.append({"offset": None, "bytes": 0, "steps": None})
+    rec.frames_counted = ours
     error = rec.read_error
     if elements_ch is None and not ours:
         if error is not None and not channels:

@@ -148,7 +148,8 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
     normal.  Branch-free, so that LLVM vectorises it: the small-angle series for
     dphi = asin(n_old x n_new) is written for every pair, and the pairs that rotated by more than
     0.014 rad (dot product <= 0.9999; counted and returned) get atan2 in a fix-up loop, from
-    the cross product left in dphi and the dot product left in ``dots``."""
+    the cross product left in ``dxs`` and the dot product left in ``dots`` (both float64 rows,
+    so float32 storage gets the same atan2 as before)."""
     bad = 0
     for p in range(dxs.shape[0]):
         dx = _min_image_sel(dxs[p], Lx1, iLx, hx)
@@ -166,6 +167,7 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
         # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
         dphi[p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr)) if ok else cr
         dots[p] = dt_
+        dxs[p] = cr
         dr[p] = r - rp[p]
         rp[p] = r
         nx_[p] = nx
@@ -389,7 +391,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 for p in range(lo, hi):
                     p = _nonneg(p)
                     if not KT[2, p] > 0.9999:
-                        PF[PDPHI, p] = math.atan2(PF[PDPHI, p], KT[2, p])
+                        PF[PDPHI, p] = math.atan2(KT[0, p], KT[2, p])
         # ---- 3. mean-stress increments (block Jacobi, warm start) ---------------------
         if MANY:
             for it in range(n_iter):

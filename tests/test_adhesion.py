@@ -157,8 +157,10 @@ def test_dugdale_1nm_strong_adhesion_is_strength_controlled():
     x25 = s25["work_of_separation_J_m2"] - wl
     x12 = s12["work_of_separation_J_m2"] - wl
     assert x25 / x12 == pytest.approx(2.0, rel=0.1)
-    # and the core books it as the release (measured 96.9 % and 101.8 % of the excess; 80-85 %
-    # before the cross term of two halves released together was booked)
+    # and the core books it as the release: the booked release and the measured excess are two
+    # estimates of the same energy, equal to within the balance residual (2-3 % of the release,
+    # either sign; measured 96.9 % and 101.8 % of the excess; 80-85 % before the cross term of
+    # two halves released together was booked)
     for s, x in ((s25, x25), (s12, x12)):
         assert s["energy"]["adhesion_release"] / s["interface_area_m2"] == pytest.approx(x, rel=0.05)
 

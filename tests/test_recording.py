@@ -274,7 +274,9 @@ def _chunks_with_frames(data: bytes):
 
 
 @pytest.mark.parametrize("where, how", [("middle", "payload"), ("middle", "opcode"),
-                                        ("middle", "length"), ("first", "payload")])
+                                        ("middle", "length"), ("first", "payload"),
+                                        ("middle", 0x07), ("middle", 0x0F), ("middle", 0x02),
+                                        ("middle", 0x05), ("last", "length")])
 def test_damaged_mcap_chunk_is_skipped_and_the_rest_read(tmp_path, capsys, where, how):
     """A chunk damaged in the middle of a complete file (flipped bytes in its compressed data,
     or in its record header) fails its CRC, or breaks the record framing: it is reported where
@@ -286,10 +288,12 @@ def test_damaged_mcap_chunk_is_skipped_and_the_rest_read(tmp_path, capsys, where
     data = full.read_bytes()
     chunks = _chunks_with_frames(data)
     with_frames = [k for k, c in enumerate(chunks) if c[2]]
-    k = with_frames[len(with_frames) // 2] if where == "middle" else 0
+    k = {"middle": with_frames[len(with_frames) // 2], "first": 0, "last": with_frames[-1]}[where]
     off, length, lost = chunks[k]
     d = bytearray(data)
-    if how == "payload":
+    if isinstance(how, int):                        # the chunk's opcode turned into another valid one
+        d[off] = how
+    elif how == "payload":
         for b in range(16):
             d[off + length // 2 + b] ^= 0x5A
     elif how == "opcode":
@@ -309,6 +313,7 @@ def test_damaged_mcap_chunk_is_skipped_and_the_rest_read(tmp_path, capsys, where
         assert fr["time"] == s.time
         # bonds after the lost chunk: unknown until the next bond message, never a stale set
         assert fr["bonds"] is None or np.array_equal(fr["bonds"], expected_bond_array(s))
+    assert frames[-1]["bonds"] is not None          # restored by a later bond message
     assert rec.damaged_frames == sorted(lost)
     assert rec.damaged_chunks[0]["offset"] == off and not rec.truncated
     assert f"byte {off}" in rec.notice and "skipped" in rec.notice
@@ -319,6 +324,13 @@ def test_damaged_mcap_chunk_is_skipped_and_the_rest_read(tmp_path, capsys, where
     assert replay.main(["replay", str(bad)]) == 0
     out = capsys.readouterr().out
     assert "DAMAGED" in out and f"frames: {len(keep)}" in out
+
+
+def test_mcap_with_magic_only_is_reported_as_damaged(tmp_path):
+    p = tmp_path / "m.mcap"
+    p.write_bytes(replay.MCAP_MAGIC)
+    with pytest.raises(UserError, match="damaged MCAP file, no record could be read"):
+        list(replay.open_recording(p).frames())
 
 
 def test_truncated_rrd_replays_up_to_cut(tmp_path):
