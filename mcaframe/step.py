@@ -653,10 +653,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     if adh:
                         cap = trac_fn(0.0, ad_p)
                     if sa > cap or sb > cap:
-                        # tension beyond the sticking limit: open (gap starts at zero)
+                        # tension beyond the sticking limit: open (gap starts at zero); both
+                        # halves take the traction, so a half below it (plasticity scales the
+                        # halves apart) gains energy, booked here too (negative)
                         vol = S * Ri
-                        e_cont += vol * ((max(sa, cap) ** 2 - cap * cap) / (4.0 * Gi)
-                                             + (max(sb, cap) ** 2 - cap * cap) / (4.0 * Gj)
+                        e_cont += vol * ((sa * sa - cap * cap) / (4.0 * Gi)
+                                             + (sb * sb - cap * cap) / (4.0 * Gj)
                                              + (ta * ta) / (4.0 * Gi) + (tb * tb) / (4.0 * Gj))
                         PI[QSUB, p] = OPEN
                         PF[PGAP, p] = 0.0
