@@ -338,7 +338,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     # every pair bonded (see FASTB; set by the integrator before each call: a check here
     # would be one more parallel region, +14 % compile time of the parallel kernel)
     allb = FASTB and ctrl[C_ALLB] > 0.5
-    # pass 2's periodic images without branches (see _min_image_sel) and its scratch rows
+    # pass 2's periodic images without branches (see _min_image_sel) and its scratch rows (one
+    # allocation per call, not per step: a call runs up to an output row of steps)
     Lx1 = Lx if Lx > 0.0 else 1.0
     Ly1 = Ly if Ly > 0.0 else 1.0
     iLx = 1.0 / Lx1
