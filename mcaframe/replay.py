@@ -104,6 +104,7 @@ class Recording:
         self.read_error: BaseException | None = None   # MCAP: why reading stopped early
         self.record_offset: int | None = None    # MCAP: offset of the record being read
         self.frames_counted: bool = True         # MCAP: lost frames could be counted (ours)
+        self.mcap_summary = None                 # MCAP: the summary section, when it reads
         self.notice: str | None = None
         self.n_frames: int | None = None
         self.last_frame: dict | None = None
@@ -301,21 +302,17 @@ def _mcap_next_chunk(mm, start: int, size: int) -> int | None:
         c += 1
 
 
-def _mcap_index(fh) -> dict[int, tuple[int, int, int]]:
-    """Chunk offset -> (record length, first and last log time) from the summary's chunk
-    index, when the footer and summary read ({} otherwise: a cut file has none)."""
+def _mcap_summary(fh):
+    """The file's summary section (chunk index, repeated schemas and channels, statistics) when
+    the footer and summary read, else None (a cut file has none)."""
     from mcap.reader import make_reader
 
     try:
-        summ = make_reader(fh).get_summary()
+        return make_reader(fh).get_summary()
     except KeyboardInterrupt:
         raise
     except Exception:                     # noqa: BLE001 -- no usable summary
-        return {}
-    if summ is None:
-        return {}
-    return {int(ci.chunk_start_offset): (int(ci.chunk_length), int(ci.message_start_time),
-                                         int(ci.message_end_time)) for ci in summ.chunk_indexes}
+        return None
 
 
 _DATA_END = bytes([0x0F]) + (4).to_bytes(8, "little")    # a DataEnd record's opcode and length
@@ -344,7 +341,11 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
         mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
     except (OSError, ValueError) as e:
         raise UserError(f"cannot map the file for reading ({e})", file=str(rec.path)) from None
-    index = _mcap_index(fh)
+    rec.mcap_summary = summ = _mcap_summary(fh)
+    # chunk offset -> (record length, first and last log time)
+    index = {} if summ is None else {
+        int(ci.chunk_start_offset): (int(ci.chunk_length), int(ci.message_start_time),
+                                     int(ci.message_end_time)) for ci in summ.chunk_indexes}
     starts = sorted(index)
 
     def resync(after: int) -> int | None:
@@ -437,22 +438,6 @@ def _mcap_records(rec: "Recording", fh, size: int) -> Iterator[Any]:
         mm.close()
 
 
-def _mcap_summary_channels(path) -> tuple[dict, dict]:
-    """Schemas and channels by id from the file's summary section (({}, {}) when it does not
-    read): they are repeated there, so messages stay readable when the chunk that first defined
-    their channel is damaged."""
-    from mcap.reader import make_reader
-
-    try:
-        with open(path, "rb") as fh:
-            summ = make_reader(fh).get_summary()
-        return (dict(summ.schemas), dict(summ.channels)) if summ is not None else ({}, {})
-    except KeyboardInterrupt:
-        raise
-    except Exception:                     # noqa: BLE001 -- no usable summary
-        return {}, {}
-
-
 def _mcap_frames(rec: Recording) -> Iterator[dict]:
     from google.protobuf.message import DecodeError
     from mcap.records import Channel, Message, Metadata, Schema, Statistics
@@ -472,7 +457,6 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
     index = 0
     seen: set[int] = set()                 # sequence numbers of the frames read
     recorded_frames: int | None = None     # from the summary's statistics, when it is intact
-    summary_channels = None
 
     with open(rec.path, "rb") as fh:
         for r in _mcap_records(rec, fh, size):
@@ -500,12 +484,11 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                 ch = channels.get(r.channel_id)
                 if ch is None and rec.damaged_chunks:
                     # its channel was defined in a skipped chunk: the summary repeats it
-                    if summary_channels is None:
-                        summary_channels = _mcap_summary_channels(rec.path)
-                    sch_ch = summary_channels[1].get(r.channel_id)
+                    summ = rec.mcap_summary
+                    sch_ch = summ.channels.get(r.channel_id) if summ is not None else None
                     if sch_ch is not None:
                         ch = channels[r.channel_id] = sch_ch
-                        sch = summary_channels[0].get(sch_ch.schema_id)
+                        sch = summ.schemas.get(sch_ch.schema_id)
                         if sch is not None:
                             schemas.setdefault(sch.id, sch)
                         rec.channels.setdefault(ch.topic, {"schema": sch.name if sch else "",

@@ -162,10 +162,10 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
         oy = ny_[p]
         cr = ox * ny - oy * nx
         dt_ = ox * nx + oy * ny
-        ok = dt_ > 0.9999
-        bad += 0 if ok else 1
+        bad += 0 if dt_ > 0.9999 else 1
         # small rotation of the pair axis: asin(c) = c + c^3/6 + 3 c^5/40 + O(c^7), c < 0.015
-        dphi[p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr)) if ok else cr
+        # (overwritten by atan2 in the fix-up loop where the rotation is larger)
+        dphi[p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
         dots[p] = dt_
         dxs[p] = cr
         dr[p] = r - rp[p]
