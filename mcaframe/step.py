@@ -41,8 +41,16 @@ Numba freezes them at compile time and removes the branches of families that are
 """
 import math
 
+import llvmlite.binding as _llvm
 import numba as nb
 import numpy as np
+
+# LLVM's loop vectoriser gives up on a loop that needs more run-time overlap checks between its
+# arrays than these budgets (8 and 128); _bonded_rows streams 20 rows (~200 checks, a few
+# instructions per block of KBLK pairs).  Process-wide LLVM options, set before any kernel is
+# compiled; the step template's hash (kernel.py) covers them.
+_llvm.set_option("", "-runtime-memory-check-threshold=256")
+_llvm.set_option("", "-vectorize-memory-check-threshold=256")
 
 from mcaframe.layout import (
     AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
@@ -60,6 +68,7 @@ FIXED, DRIVEN = 1, 2
 (C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK,
  C_NCH, C_ALLB) = range(12)
 N_CTRL = 12
+KBLK = 512      # pairs per block of passes 2 and 4 (5 scratch rows of 4 KiB: they stay in L1)
 
 
 @nb.njit(inline="always")
@@ -175,6 +184,50 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
     return bad
 
 
+
+@nb.njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _bonded_rows(dsi, dsj, omi, omj, dr_, psa, pea, peb, prp, pdphi, pta, pvn, pvt, pnx, pny,
+                 pfx, pfy, pma, pmb, ed, dt, k0, A0, c0, invR0, G0, R0, cvn0, cvt0, hS0, S0):
+    """Pass 4 on contiguous rows for bonded pairs of one material and element size with equal
+    halves (FASTB): the elastic update of the general loop without contact rules, the pair
+    dashpot and the pair force.  ``dsi, dsj, omi, omj`` are the two elements' mean-stress
+    increments and spins, gathered; ``ed`` receives each pair's dashpot dissipation (no sum
+    here: a floating-point sum in the loop would stop LLVM vectorising it).  Without damping
+    (cvn0 = cvt0 = 0) the dashpot terms are zeros."""
+    for q in range(dr_.shape[0]):
+        dr = dr_[q]
+        di = dsi[q]
+        dea = (k0 * dr + A0 * (dsj[q] - di)) * c0
+        deb = dr * invR0 - dea
+        sa = psa[q] + (2.0 * G0 * dea + A0 * di)
+        ea = pea[q] + dea
+        eb = peb[q] + deb
+        pea[q] = ea
+        peb[q] = eb
+        qa = R0 * (1.0 + ea)
+        qb = R0 * (1.0 + eb)
+        dl = prp[q] * pdphi[q] - (qa * omi[q] + qb * omj[q]) * dt
+        # equal halves: dga = dgb = dl / (qa + qb)
+        ta = pta[q] + 2.0 * G0 * (dl / (qa + qb))
+        psa[q] = sa
+        pta[q] = ta
+        # the Kelvin-Voigt dashpot (_dashpot), trapezoidal dissipation
+        sv = cvn0 * dr
+        tv = cvt0 * dl
+        ed[q] = hS0 * ((pvn[q] + sv) * dr + (pvt[q] + tv) * dl)
+        pvn[q] = sv
+        pvt[q] = tv
+        sbar = sa + pvn[q]
+        tbar = ta + pvt[q]
+        # the pair force (_pair_force)
+        nx = pnx[q]
+        ny = pny[q]
+        pfx[q] = S0 * (sbar * nx - tbar * ny)
+        pfy[q] = S0 * (sbar * ny + tbar * nx)
+        pma[q] = qa * S0 * tbar
+        pmb[q] = qb * S0 * tbar
+
+
 # Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
 # access unless it sees that an index is unsigned; LLVM removes them only where it can prove
 # the index >= 0 itself.  Indices read from the state (pair ends, CSR entries, material ids)
@@ -203,9 +256,8 @@ def _span(ch, n, nch):
 def _adjacent(adj, k):
     """Pair index and side (0: the element is the pair's i, 1: its j) of CSR entry k."""
     p = adj[0, k]
-    if p < 0:
-        return _u(-p - 1), 1
-    return _u(p), 0
+    m = p >> 31             # -1 for the j side (p < 0 encodes -p - 1), else 0: no branch
+    return _u(p ^ m), -m
 
 
 @nb.njit(inline="always")
@@ -346,9 +398,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     iLy = 1.0 / Ly1
     hx = 0.5 * Lx if Lx > 0.0 else math.inf
     hy = 0.5 * Ly if Ly > 0.0 else math.inf
-    # (with an adhesion law, rows 3 and 4 carry each half's mean-stress change released in pass 4,
+    # pass 2 works through each chunk in blocks of KBLK pairs, with scratch rows per chunk that
+    # stay in L1 (full-length rows were written back to L3 and fetched again every step)
+    KT = np.empty((nch, 5, KBLK))
+    # (with an adhesion law, KR carries each half's mean-stress change released in pass 4,
     # which pass 5 books per element)
-    KT = np.empty((5 if ADH else 3, P))
+    KR = np.empty((2, P if ADH else 0))
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -368,31 +423,34 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         moved += _kick_drift(E, EI, i, dt, drag, th_half, Lx, Ly, skin2,
                                              1.0 / E[EMASS, i], 1.0 / E[EJ, i])
         # ---- 2. pair kinematics -------------------------------------------------------
-        # per chunk: the pair vectors (the indirect loads), then the arithmetic over contiguous
-        # rows in _kinematics_rows, which LLVM vectorises (it does not vectorise a loop that has
-        # both); pairs that rotated by more than the small-angle series covers get atan2 below
-        nbad = 0
+        # per block of a chunk: the pair vectors (the indirect loads), then the arithmetic over
+        # contiguous rows in _kinematics_rows, which LLVM vectorises (it does not vectorise a
+        # loop that has both); pairs that rotated by more than the small-angle series covers
+        # get atan2 after it
         for ch in loop(nch):
             lo, hi = _span(ch, P, nch)
-            for p in range(lo, hi):
-                p = _nonneg(p)
-                i = _u(PI[QI, p])
-                j = _u(PI[QJ, p])
-                KT[0, p] = E[EX, j] - E[EX, i]
-                KT[1, p] = E[EY, j] - E[EY, i]
-                if ADH:
-                    KT[3, p] = 0.0
-                    KT[4, p] = 0.0
-            nbad += _kinematics_rows(KT[0, lo:hi], KT[1, lo:hi], PF[PNX, lo:hi], PF[PNY, lo:hi],
-                                     PF[PDPHI, lo:hi], PF[PDR, lo:hi], PF[PRP, lo:hi],
-                                     KT[2, lo:hi], Lx1, Ly1, iLx, iLy, hx, hy)
-        if nbad > 0:
-            for ch in loop(nch):
-                lo, hi = _span(ch, P, nch)
-                for p in range(lo, hi):
-                    p = _nonneg(p)
-                    if not KT[2, p] > 0.9999:
-                        PF[PDPHI, p] = math.atan2(KT[0, p], KT[2, p])
+            kt = KT[ch]
+            for b0 in range(lo, hi, KBLK):
+                b1 = min(b0 + KBLK, hi)
+                nk = b1 - b0
+                for q in range(nk):
+                    q = _nonneg(q)
+                    p = _nonneg(b0 + q)
+                    i = _u(PI[QI, p])
+                    j = _u(PI[QJ, p])
+                    kt[0, q] = E[EX, j] - E[EX, i]
+                    kt[1, q] = E[EY, j] - E[EY, i]
+                    if ADH:
+                        KR[0, p] = 0.0
+                        KR[1, p] = 0.0
+                nbad = _kinematics_rows(kt[0, :nk], kt[1, :nk], PF[PNX, b0:b1], PF[PNY, b0:b1],
+                                        PF[PDPHI, b0:b1], PF[PDR, b0:b1], PF[PRP, b0:b1],
+                                        kt[2, :nk], Lx1, Ly1, iLx, iLy, hx, hy)
+                if nbad > 0:
+                    for q in range(nk):
+                        q = _nonneg(q)
+                        if not kt[2, q] > 0.9999:
+                            PF[PDPHI, _nonneg(b0 + q)] = math.atan2(kt[0, q], kt[2, q])
         # ---- 3. mean-stress increments (block Jacobi, warm start) ---------------------
         if MANY:
             for it in range(n_iter):
@@ -411,20 +469,28 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                             qdr = 0.0
                             ssrc = 0.0
                             nb_ = 0
-                            for k in range(_u(off[i]), _u(off[i + 1])):
-                                p, side = _adjacent(adj, k)
-                                # (all bonded, see FASTB: every pair touches)
-                                if not (FASTB and allb) and not _touching(PI, p):
-                                    continue
-                                if it != 1:
-                                    # (sweep 1 takes q from the predictor, below)
+                            # (two loops, not one with both branches: -11 % for the pass)
+                            if it != 1:
+                                # (sweep 1 takes q from the predictor, below)
+                                for k in range(_u(off[i]), _u(off[i + 1])):
+                                    p, side = _adjacent(adj, k)
+                                    # (all bonded, see FASTB: every pair touches)
+                                    if not (FASTB and allb) and not _touching(PI, p):
+                                        continue
                                     qdr += PF[PDR, p]
                                     if not EQUAL_HALVES:
                                         dsab = PF[PSB, p] - PF[PSA, p]
                                         q += dsab if side == 0 else -dsab
-                                if it > 0:
+                                    nb_ += 1
+                            if it > 0:
+                                for k in range(_u(off[i]), _u(off[i + 1])):
+                                    if not (FASTB and allb):
+                                        p, side = _adjacent(adj, k)
+                                        if not _touching(PI, p):
+                                            continue
                                     ssrc += E[src, _u(adj[1, k])]
-                                nb_ += 1
+                                    if it == 1:
+                                        nb_ += 1
                             q += k0 * qdr
                             nmiss = NC - nb_
                             kd = kd0
@@ -500,30 +566,32 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             lo, hi = _span(ch, P, nch)
             if FASTB and allb:
                 # bonded pairs of one material and size, equal halves: the elastic update below
-                # without contact rules (same equations, A = A_i = A_j, G, R constants)
-                for p in range(lo, hi):
-                    p = _nonneg(p)
-                    i = _u(PI[QI, p])
-                    j = _u(PI[QJ, p])
-                    dr = PF[PDR, p]
-                    dsi = E[EDSM, i] if MANY else 0.0
-                    dsj = E[EDSM, j] if MANY else 0.0
-                    dea = (k0 * dr + A0 * (dsj - dsi)) * c0
-                    deb = dr * invR0 - dea
-                    sa = PF[PSA, p] + (2.0 * G0 * dea + A0 * dsi)
-                    qa, qb = _add_half_strains(PF, p, dea, deb, R0, R0)
-                    dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
-                    # equal halves: dga = dgb = dl / (qa + qb)
-                    ta = PF[PTA, p] + 2.0 * G0 * (dl / (qa + qb))
-                    PF[PSA, p] = sa
-                    PF[PTA, p] = ta
-                    sbar = sa
-                    tbar = ta
+                # without contact rules (same equations, A = A_i = A_j, G, R constants), per
+                # block: the element values into scratch rows (the indirect loads), then
+                # _bonded_rows over contiguous rows, which LLVM vectorises
+                kt = KT[ch]
+                for b0 in range(lo, hi, KBLK):
+                    b1 = min(b0 + KBLK, hi)
+                    nk = b1 - b0
+                    for q in range(nk):
+                        q = _nonneg(q)
+                        p = _nonneg(b0 + q)
+                        i = _u(PI[QI, p])
+                        j = _u(PI[QJ, p])
+                        kt[0, q] = E[EDSM, i] if MANY else 0.0
+                        kt[1, q] = E[EDSM, j] if MANY else 0.0
+                        kt[2, q] = E[EOM, i]
+                        kt[3, q] = E[EOM, j]
+                    _bonded_rows(kt[0, :nk], kt[1, :nk], kt[2, :nk], kt[3, :nk], PF[PDR, b0:b1],
+                                 PF[PSA, b0:b1], PF[PEA, b0:b1], PF[PEB, b0:b1], PF[PRP, b0:b1],
+                                 PF[PDPHI, b0:b1], PF[PTA, b0:b1], PF[PVN, b0:b1],
+                                 PF[PVT, b0:b1], PF[PNX, b0:b1], PF[PNY, b0:b1], PF[PFX, b0:b1],
+                                 PF[PFY, b0:b1], PF[PMA, b0:b1], PF[PMB, b0:b1], kt[4, :nk],
+                                 dt, k0, A0, c0, invR0, G0, R0, cvn0, cvt0, hS0, S0)
                     if tvisc > 0.0:
-                        e_damp += _dashpot(PF, p, dr, dl, cvn0, cvt0, hS0)
-                        sbar += PF[PVN, p]
-                        tbar += PF[PVT, p]
-                    _pair_force(PF, p, S0, sbar, tbar, qa, qb)
+                        # (in pair order, as the general loop adds them)
+                        for q in range(nk):
+                            e_damp += kt[4, _nonneg(q)]
                 continue
             for p in range(lo, hi):
                 p = _nonneg(p)
@@ -591,8 +659,8 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         # one element released in the same step change it together, and pass 5
                         # books the cross term of the -(A/w_p) sigma_m^2 energy that the two
                         # bookings above, each from the same sigma_m, leave out
-                        KT[3, p] = smi2 - smi
-                        KT[4, p] = smj2 - smj
+                        KR[0, p] = smi2 - smi
+                        KR[1, p] = smj2 - smj
                     PF[PSA, p] = sig
                     PF[PTA, p] = 0.0
                     if not EQUAL_HALVES:
@@ -758,7 +826,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                         sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
                         ssum += s
                         if ADH and MANY and st == UNBONDED:
-                            dlt = KT[3, p] if side == 0 else KT[4, p]
+                            dlt = KR[0, p] if side == 0 else KR[1, p]
                             rsum += dlt
                             rsq += dlt * dlt
                             rw = Ri * w
