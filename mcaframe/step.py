@@ -68,7 +68,9 @@ FIXED, DRIVEN = 1, 2
 (C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK,
  C_NCH, C_ALLB) = range(12)
 N_CTRL = 12
-KBLK = 512      # pairs per block of passes 2 and 4 (5 scratch rows of 4 KiB: they stay in L1)
+# pairs or elements per block of passes 2, 4 and 7 (6 scratch rows of 4 KiB per chunk: they stay
+# in L1)
+KBLK = 512
 
 
 @nb.njit(inline="always")
@@ -226,6 +228,75 @@ def _bonded_rows(dsi, dsj, omi, omj, dr_, psa, pea, peb, prp, pdphi, pta, pvn, p
         pfy[q] = S0 * (sbar * ny + tbar * nx)
         pma[q] = qa * S0 * tbar
         pmb[q] = qb * S0 * tbar
+
+
+@nb.njit(inline="always")
+def _min_image_exact(d, L, L1):
+    """_min_image as a select (``L1`` = L, or 1 when not periodic): the same division and
+    floor, evaluated for every element, so that a vectorised loop gives _min_image's values."""
+    e = d - L1 * math.floor(d / L1 + 0.5)
+    return e if (L > 0.0 and abs(d) > 0.5 * L) else d
+
+
+@nb.njit(cache=CACHE, fastmath=False, error_model="numpy", nogil=True)
+def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_, th_, x0_, y0_,
+                 bc_, wi, we, wd, dt, drag, th_full, th_next, last, Lx, Ly, skin2, m, J, im, iJ):
+    """Pass 7 on contiguous rows of elements of one material and size (UNIFORM: mass m,
+    inertia J and their inverses): from the gathered pair forces (fx_, fy_, mz_), the
+    trapezoidal work of the internal forces over the drift (into ``wi``; the prescribed
+    components' share into ``we``; the drag's dissipation into ``wd``: no sums here, a
+    floating-point sum in the loop would stop LLVM vectorising it), the second half kick or the
+    prescribed motion, and unless ``last`` the next step's half kick and drift (_kick_drift) --
+    the arithmetic of the element loop, branches written as selects.  Returns how many elements
+    moved more than half the skin."""
+    moved = 0
+    Lx1 = Lx if Lx > 0.0 else 1.0
+    Ly1 = Ly if Ly > 0.0 else 1.0
+    hdt = 0.5 * dt
+    for q in range(fx_.shape[0]):
+        fx = fx_[q]
+        fy = fy_[q]
+        mz = mz_[q]
+        vx = vx_[q]
+        vy = vy_[q]
+        om = om_[q]
+        wx = 0.5 * (efx[q] + fx) * vx * dt
+        wy = 0.5 * (efy[q] + fy) * vy * dt
+        wz = 0.5 * (emz[q] + mz) * om * dt
+        wi[q] = wx + wy + wz
+        bc = bc_[q]
+        bx = (bc & BC_X) != 0
+        by = (bc & BC_Y) != 0
+        br = (bc & BC_ROT) != 0
+        we[q] = (wx if bx else 0.0) + (wy if by else 0.0) + (wz if br else 0.0)
+        wd[q] = ((0.0 if bx else drag * m * vx * vx * dt) + (0.0 if by else drag * m * vy * vy * dt)
+                 + (0.0 if br else drag * J * om * om * dt))
+        efx[q] = fx
+        efy[q] = fy
+        emz[q] = mz
+        vx1 = bcvx[q] * th_full if bx else vx + 0.5 * dt * (fx * im - drag * vx)
+        vy1 = bcvy[q] * th_full if by else vy + 0.5 * dt * (fy * im - drag * vy)
+        om1 = 0.0 if br else om + 0.5 * dt * (mz * iJ - drag * om)
+        if last:
+            vx_[q] = vx1
+            vy_[q] = vy1
+            om_[q] = om1
+        else:
+            vx2 = bcvx[q] * th_next if bx else vx1 + hdt * (fx * im - drag * vx1)
+            vy2 = bcvy[q] * th_next if by else vy1 + hdt * (fy * im - drag * vy1)
+            om2 = 0.0 if br else om1 + hdt * (mz * iJ - drag * om1)
+            vx_[q] = vx2
+            vy_[q] = vy2
+            om_[q] = om2
+            x = x_[q] + dt * vx2
+            y = y_[q] + dt * vy2
+            x_[q] = x
+            y_[q] = y
+            th_[q] = th_[q] + dt * om2
+            ddx = _min_image_exact(x - x0_[q], Lx, Lx1)
+            ddy = _min_image_exact(y - y0_[q], Ly, Ly1)
+            moved += 1 if ddx * ddx + ddy * ddy > skin2 else 0
+    return moved
 
 
 # Index hygiene.  Numba wraps negative indices (``a[-1]``) with a compare and select per
@@ -400,7 +471,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     hy = 0.5 * Ly if Ly > 0.0 else math.inf
     # pass 2 works through each chunk in blocks of KBLK pairs, with scratch rows per chunk that
     # stay in L1 (full-length rows were written back to L3 and fetched again every step)
-    KT = np.empty((nch, 5, KBLK))
+    KT = np.empty((nch, 6, KBLK))
     # (with an adhesion law, KR carries each half's mean-stress change released in pass 4,
     # which pass 5 books per element)
     KR = np.empty((2, P if ADH else 0))
@@ -1012,6 +1083,46 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
         wdrag = 0.0
         for ch in loop(nch):
             lo, hi = _span(ch, N, nch)
+            if UNIFORM:
+                # per block: the pair forces gathered into scratch rows (the indirect loads), then
+                # _element_rows over contiguous rows, which LLVM vectorises
+                kt = KT[ch]
+                for b0 in range(lo, hi, KBLK):
+                    b1 = min(b0 + KBLK, hi)
+                    nk = b1 - b0
+                    for q in range(nk):
+                        q = _nonneg(q)
+                        i = _nonneg(b0 + q)
+                        fx = 0.0
+                        fy = 0.0
+                        mz = 0.0
+                        for k in range(_u(off[i]), _u(off[i + 1])):
+                            p = adj[0, k]
+                            if p >= 0:
+                                fx += PF[PFX, p]
+                                fy += PF[PFY, p]
+                                mz += PF[PMA, p]
+                            else:
+                                p = -p - 1
+                                fx -= PF[PFX, p]
+                                fy -= PF[PFY, p]
+                                mz += PF[PMB, p]
+                        kt[0, q] = fx
+                        kt[1, q] = fy
+                        kt[2, q] = mz
+                    moved_next += _element_rows(
+                        kt[0, :nk], kt[1, :nk], kt[2, :nk], E[EVX, b0:b1], E[EVY, b0:b1],
+                        E[EOM, b0:b1], E[EFX, b0:b1], E[EFY, b0:b1], E[EMZ, b0:b1],
+                        E[EBCVX, b0:b1], E[EBCVY, b0:b1], E[EX, b0:b1], E[EY, b0:b1],
+                        E[ETH, b0:b1], E[EX0, b0:b1], E[EY0, b0:b1], EI[IBC, b0:b1],
+                        kt[3, :nk], kt[4, :nk], kt[5, :nk], dt, drag, th_full, th_next, last,
+                        Lx, Ly, skin2, m0, J0, im0, iJ0)
+                    for q in range(nk):
+                        q = _nonneg(q)
+                        wint -= kt[3, q]
+                        wext -= kt[4, q]
+                        wdrag += kt[5, q]
+                continue
             for i in range(lo, hi):
                 i = _nonneg(i)
                 fx = 0.0
