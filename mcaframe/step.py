@@ -403,6 +403,27 @@ def _pair_force(PF, p, S, sbar, tbar, qa, qb):
 
 
 @nb.njit(inline="always")
+def _gather_forces(PF, off, adj, i):
+    """Force and torque on element i from its pairs (the pair rows hold the force on the
+    pair's first element, and each end's torque)."""
+    fx = 0.0
+    fy = 0.0
+    mz = 0.0
+    for k in range(_u(off[i]), _u(off[i + 1])):
+        p = adj[0, k]
+        if p >= 0:
+            fx += PF[PFX, p]
+            fy += PF[PFY, p]
+            mz += PF[PMA, p]
+        else:
+            p = -p - 1
+            fx -= PF[PFX, p]
+            fy -= PF[PFY, p]
+            mz += PF[PMB, p]
+    return fx, fy, mz
+
+
+@nb.njit(inline="always")
 def adh_active(bi, bj, ctrl):
     if not ADH:
         return False
@@ -1093,20 +1114,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                     for q in range(nk):
                         q = _nonneg(q)
                         i = _nonneg(b0 + q)
-                        fx = 0.0
-                        fy = 0.0
-                        mz = 0.0
-                        for k in range(_u(off[i]), _u(off[i + 1])):
-                            p = adj[0, k]
-                            if p >= 0:
-                                fx += PF[PFX, p]
-                                fy += PF[PFY, p]
-                                mz += PF[PMA, p]
-                            else:
-                                p = -p - 1
-                                fx -= PF[PFX, p]
-                                fy -= PF[PFY, p]
-                                mz += PF[PMB, p]
+                        fx, fy, mz = _gather_forces(PF, off, adj, i)
                         kt[0, q] = fx
                         kt[1, q] = fy
                         kt[2, q] = mz
@@ -1125,20 +1133,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
                 continue
             for i in range(lo, hi):
                 i = _nonneg(i)
-                fx = 0.0
-                fy = 0.0
-                mz = 0.0
-                for k in range(_u(off[i]), _u(off[i + 1])):
-                    p = adj[0, k]
-                    if p >= 0:
-                        fx += PF[PFX, p]
-                        fy += PF[PFY, p]
-                        mz += PF[PMA, p]
-                    else:
-                        p = -p - 1
-                        fx -= PF[PFX, p]
-                        fy -= PF[PFY, p]
-                        mz += PF[PMB, p]
+                fx, fy, mz = _gather_forces(PF, off, adj, i)
                 vx = E[EVX, i]
                 vy = E[EVY, i]
                 om = E[EOM, i]
