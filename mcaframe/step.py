@@ -490,8 +490,10 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
     iLy = 1.0 / Ly1
     hx = 0.5 * Lx if Lx > 0.0 else math.inf
     hy = 0.5 * Ly if Ly > 0.0 else math.inf
-    # pass 2 works through each chunk in blocks of KBLK pairs, with scratch rows per chunk that
-    # stay in L1 (full-length rows were written back to L3 and fetched again every step)
+    # passes 2, 4 (all bonded) and 7 (UNIFORM) work through each chunk in blocks of KBLK pairs or
+    # elements: the indirect loads into scratch rows per chunk, which stay in L1 (full-length
+    # rows were written back to L3 and fetched again every step), then a row function that LLVM
+    # vectorises (_kinematics_rows, _bonded_rows, _element_rows)
     KT = np.empty((nch, 6, KBLK))
     # (with an adhesion law, KR carries each half's mean-stress change released in pass 4,
     # which pass 5 books per element)
