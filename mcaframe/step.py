@@ -248,7 +248,13 @@ def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y
     floating-point sum in the loop would stop LLVM vectorising it), the second half kick or the
     prescribed motion, and unless ``last`` the next step's half kick and drift (_kick_drift) --
     the arithmetic of the element loop, branches written as selects.  Returns how many elements
-    moved more than half the skin."""
+    moved more than half the skin.
+
+    With float32 storage, the half-step velocity and the force between the second half kick and
+    the next drift stay in float64 here (the element loop read them back, rounded, from the
+    rows; reading them back costs 2-3 % of the float64 step).  So float32 runs differ from the
+    element loop's at float32 rounding, and so does a run split into calls differently (every
+    call ends with a stored state); float64 runs are bit-identical."""
     moved = 0
     Lx1 = Lx if Lx > 0.0 else 1.0
     Ly1 = Ly if Ly > 0.0 else 1.0
