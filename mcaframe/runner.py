@@ -27,6 +27,7 @@ from . import __version__
 from . import layout as L
 from .errors import UserError
 from .integrator import Integrator
+from .progress import Progress, compile_kernel  # noqa: F401 (Progress: moved to progress.py)
 from .model import build_model
 from .recipe import Recipe
 from .registry import plugin_versions, recorders as _recorders, scenes as _scenes
@@ -62,32 +63,6 @@ def build(recipe: Recipe):
     iopts.update(scene.integrator_options())
     integ = Integrator(system, model, **iopts)
     return scene, integ, opts
-
-
-class Progress:
-    """One line on stderr every few seconds: step, percent, element-steps/s, ETA."""
-
-    def __init__(self, n_elements: int, enabled: bool = True, every_s: float = 2.0,
-                 stops_early: str = ""):
-        self.n = n_elements
-        self.enabled = enabled
-        self.every = every_s
-        self.last = -1e9
-        self.stops_early = stops_early
-
-    def __call__(self, done: int, total: int, elapsed: float, force: bool = False):
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < self.every and done < total:
-            return
-        self.last = now
-        rate = done / elapsed if elapsed > 0 else 0.0
-        eta = (total - done) / rate if rate > 0 else float("nan")
-        eta_s = "--:--" if not math.isfinite(eta) else f"{int(eta) // 60:02d}:{int(eta) % 60:02d}"
-        bound = f" at most (sooner {self.stops_early})" if self.stops_early else ""
-        print(f"  step {done:>9d}/{total} ({100.0 * done / max(total, 1):5.1f} %)  "
-              f"{rate * self.n:9.3e} element-steps/s  ETA {eta_s}{bound}", file=sys.stderr, flush=True)
 
 
 def _atomic_json(path: Path, data: dict):
@@ -144,12 +119,10 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
               f"{integ.sys.n_bonded()} bonds, dt = {integ.dt:.3e} s, {nsteps} steps"
               + (f" from step {integ.step}" if resume else ""), file=sys.stderr)
     try:
-        t_c = integ.compile()
+        t_c = compile_kernel(integ, quiet)    # says so before a compile, and its time after
     except BaseException:
         _close_all(recs)
         raise
-    if not quiet and t_c > 1.0:
-        print(f"  compiled the kernel for these laws in {t_c:.1f} s", file=sys.stderr)
     csv_path = out / "load_curve.csv"
     fcsv = open(csv_path, "w", newline="", encoding="utf-8")
     writer = None
