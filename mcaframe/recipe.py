@@ -25,7 +25,7 @@ from .errors import UserError
 from .laws import Parameter
 from .units import to_si
 
-SECTIONS = ("scene", "material", "laws", "run", "outputs")
+SECTIONS = ("scene", "material", "laws", "run", "outputs", "analysis")  # [analysis]: read by the scene
 # sections other codes have, whose keys live in [scene] here (geometry and loading are the
 # scene's: each scene type documents its keys, ``mcaframe scenes``)
 MOVED_TO_SCENE = ("loading", "geometry")

@@ -312,7 +312,7 @@ def test_regime_low_slipping_no_fragments():
     x, body, group, a, b, init, asp = two_asperities()
     state = np.full(a.size, BONDED, np.int8)
     rep = analyze_wear(x, body, group, a, b, state, OMEGA, H, RHO, init)
-    assert classify_regime(rep, asp) == ("low", "slipping")
+    assert classify_regime(rep, asp, rule="element_count") == ("low", "slipping")
 
 
 def test_regime_low_damaged_slipping():
@@ -329,9 +329,9 @@ def test_regime_low_damaged_slipping():
     assert rep.n_fragments == 0 and rep.bodies[0].broken_bonds == top_h.size
     n_asp = asp[0] / OMEGA
     assert top_h.size > 0.01 * n_asp
-    assert classify_regime(rep, asp) == ("low", "damaged-slipping")
+    assert classify_regime(rep, asp, rule="element_count") == ("low", "damaged-slipping")
     # with a tolerance above the damage ratio it is plain slipping
-    assert classify_regime(rep, asp, slip_broken_per_element=1.0) == ("low", "slipping")
+    assert classify_regime(rep, asp, rule="element_count", slip_broken_per_element=1.0) == ("low", "slipping")
 
 
 def test_regime_high_grinding_small_fragments():
@@ -343,9 +343,9 @@ def test_regime_high_grinding_small_fragments():
     state = np.where(cut, UNBONDED, BONDED).astype(np.int8)
     rep = analyze_wear(x, body, group, a, b, state, OMEGA, H, RHO, init)
     assert rep.fragment_sizes == [1, 1, 1]
-    assert classify_regime(rep, asp) == ("high", "grinding")
+    assert classify_regime(rep, asp, rule="element_count") == ("high", "grinding")
     # single elements ignored when wear particles must have >= 2 elements
-    assert classify_regime(rep, asp, min_fragment_elements=2)[0] == "low"
+    assert classify_regime(rep, asp, rule="element_count", min_fragment_elements=2)[0] == "low"
 
 
 def test_regime_high_breakaway_half_asperity():
@@ -359,7 +359,7 @@ def test_regime_high_breakaway_half_asperity():
     rep = analyze_wear(x, body, group, a, b, state, OMEGA, H, RHO, init)
     assert rep.fragment_sizes == [k0 * nx]
     assert k0 * nx * OMEGA >= 0.5 * min(asp.values())
-    assert classify_regime(rep, asp) == ("high", "breakaway")
+    assert classify_regime(rep, asp, rule="element_count") == ("high", "breakaway")
     # the detached half touches body 0? (no UNBONDED pair given) -> free
     assert rep.fragments[0].status == "free"
 
@@ -375,11 +375,11 @@ def test_regime_boundary_is_a_ratio():
         om = OMEGA * d_scale ** 2
         rep = analyze_wear(x * d_scale, body, group, a, b, state, om, H, RHO, init)
         asp_s = {k: v * d_scale ** 2 for k, v in asp.items()}
-        assert classify_regime(rep, asp_s) == ("high", "grinding")
+        assert classify_regime(rep, asp_s, rule="element_count") == ("high", "grinding")
 
 
 def test_regime_needs_broken_bonds_in_low_branch():
     x, body, group, a, b, init, asp = two_asperities()
     rep = analyze_wear(x, body, group, a, b, np.full(a.size, BONDED, np.int8), OMEGA, H, RHO)
     with pytest.raises(ValueError):
-        classify_regime(rep, asp)
+        classify_regime(rep, asp, rule="element_count")

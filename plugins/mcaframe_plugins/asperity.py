@@ -30,7 +30,9 @@ Geometry (every value is a ``[scene]`` key; defaults in parentheses, with the re
   apart to the same distance past each other: 2 (top width + 2 d + clearance).
 
 Results: wear per body (fragments = bonded components attached to neither base, union-find),
-transferred material, broken bonds, the regime label (:func:`mcaframe.analysis.regime.classify_regime`),
+transferred material, broken bonds, the regime label under the ``[analysis]`` rule (and under
+every rule, ``regime_by_rule``, with the quantities the rules use, ``regime_quantities``;
+:mod:`mcaframe.analysis.regime`),
 friction force (tangential reaction of the driven layer), energy balance, and pictures like the
 paper's Figs. 2-3 (plastic strain in grey, bond network) at the start, mid-pass and end.
 """
@@ -42,7 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from mcaframe import layout as L
-from mcaframe.analysis.regime import classify_regime
+from mcaframe.analysis.regime import (DEFAULTS as RULE_DEFAULTS, RULES, classify_quantities,
+                                      regime_quantities, rule_floor)
 from mcaframe.analysis.wear import analyze_wear
 from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
@@ -50,9 +53,34 @@ from mcaframe.lattice import SQRT3, Rectangle, Trapezoid, cell_area, hex_points
 from mcaframe.scenes import columns, Scene
 
 
+# [analysis]: the wear-regime rule (docs/wear.md, "Regime label"); "rule" is a string
+ANALYSIS_PARAMS = (
+    Parameter("min_wear_depth", "m", "wear_depth rule: floor h_min of the worn + transferred "
+              "area per unit contact width (default: min_wear_coefficient pi w_c / 8)",
+              lo=0.0, lo_open=True),
+    Parameter("min_wear_coefficient", "1", "wear_depth rule: floor as a single-pass wear "
+              "coefficient, worn area / (pi w_c^2 / 8), the junction-sized half-disk",
+              default=RULE_DEFAULTS["min_wear_coefficient"], lo=0.0, lo_open=True),
+    Parameter("min_fragment_elements", "1", integer=True,
+              doc="element_count rule: elements a fragment needs to be a wear particle",
+              default=RULE_DEFAULTS["min_fragment_elements"], lo=1),
+    Parameter("breakaway_fraction", "1", "a fragment of this fraction of the smaller asperity's "
+              "area is 'breakaway' (both rules)", default=RULE_DEFAULTS["breakaway_fraction"],
+              lo=0.0, hi=1.0, lo_open=True),
+    Parameter("slip_broken_per_element", "1", "element_count rule: broken bonds per asperity "
+              "element above which low wear is 'damaged-slipping'",
+              default=RULE_DEFAULTS["slip_broken_per_element"], lo=0.0),
+    Parameter("slip_crack_fraction", "1", "wear_depth rule: crack length (broken bonds x d/sqrt 3) "
+              "per contact width from which low wear is 'damaged-slipping'",
+              default=RULE_DEFAULTS["slip_crack_fraction"], lo=0.0),
+)
+ANALYSIS_RULE_DEFAULT = "wear_depth"
+
+
 class AsperityContact(Scene):
     name = "asperity_contact"
     doc = __doc__
+    analysis_params = ANALYSIS_PARAMS
     params = (
         Parameter("height", "m", "asperity height D", default=0.5e-3, lo=0.0, lo_open=True),
         Parameter("top_width", "m", "width of the asperity tip", default=0.25e-3, lo=0.0, lo_open=True),
@@ -73,6 +101,28 @@ class AsperityContact(Scene):
         Parameter("sliding_distance", "m", "sliding distance (default: one full pass)", lo=0.0, lo_open=True),
         Parameter("wear_every", "1", integer=True, doc="output rows between wear analyses", default=5, lo=1),
     )
+
+    def __init__(self, recipe, material, model=None):
+        super().__init__(recipe, material, model)
+        self.analysis = self._read_analysis()
+
+    def _read_analysis(self) -> dict:
+        """The ``[analysis]`` keys: the regime rule and its parameters, checked like the others."""
+        rc = self.recipe
+        tab = rc.section("analysis")
+        known = {p.name for p in ANALYSIS_PARAMS} | {"rule"}
+        unknown = sorted(set(tab) - known)
+        if unknown:
+            raise UserError("unknown analysis key", file=rc.source, key=f"analysis.{unknown[0]}",
+                            value=tab[unknown[0]], allowed=", ".join(sorted(known)))
+        rule = tab.get("rule", ANALYSIS_RULE_DEFAULT)
+        if not isinstance(rule, str) or rule not in RULES:
+            raise UserError("value not allowed", file=rc.source, key="analysis.rule", value=rule,
+                            allowed=", ".join(repr(r) for r in RULES))
+        out = {"rule": rule}
+        for prm in ANALYSIS_PARAMS:
+            out[prm.name] = rc.quantity("analysis", prm)
+        return out
 
     # --- geometry --------------------------------------------------------------------------
     def build(self):
@@ -227,7 +277,22 @@ class AsperityContact(Scene):
     def summarize(self, integ, rows):
         rep, snap = self.wear(integ)
         self.frames["end"] = snap
-        regime, sub = classify_regime(rep, self.asp_area)
+        an = dict(self.analysis)
+        rule = an.pop("rule")
+        w_c = float(self.p["top_width"])            # the contact width: the tips' width
+        q = regime_quantities(rep, self.asp_area, contact_width=w_c)
+        by_rule = {}
+        for r in RULES:
+            reg, det = classify_quantities(q, r, **an)
+            by_rule[r] = {"regime": reg, "detail": det}
+        regime, sub = by_rule[rule]["regime"], by_rule[rule]["detail"]
+        h_min = rule_floor(q, an["min_wear_depth"], an["min_wear_coefficient"])
+        notes = []
+        if rule == "wear_depth" and q["element_wear_depth_m"] >= h_min:
+            notes.append(f"the mesh does not resolve the wear-depth floor: one element is a wear "
+                         f"depth of {q['element_wear_depth_m']:.3g} m >= h_min = {h_min:.3g} m, so "
+                         "the first loose element makes high wear (the element_count rule); "
+                         "use a smaller element_size or a larger floor")
         a = {k: np.array([r[k] for r in rows]) for k in ("friction_force_N", "normal_force_N", "sliding_m")}
         f = a["friction_force_N"]
         contact = np.abs(f) > 0.02 * max(np.abs(f).max(), 1e-30)
@@ -235,6 +300,12 @@ class AsperityContact(Scene):
         d = self.p["element_size"]
         out = {
             "regime": regime, "regime_detail": sub,
+            "regime_rule": {"rule": rule, **an, "min_wear_depth_resolved_m": h_min},
+            "regime_by_rule": by_rule,
+            **{f"regime_{r}": by_rule[r]["regime"] for r in RULES},
+            "wear_depth_m": q["wear_depth_m"],
+            "junction_wear_coefficient": q["junction_wear_coefficient"],
+            "regime_quantities": q,
             "wear_mass_kg": rep.worn_mass, "wear_area_m2_per_m": rep.worn_area,
             "fragments": rep.n_fragments,
             "fragment_sizes": [int(x) for x in rep.fragment_sizes],
@@ -252,6 +323,8 @@ class AsperityContact(Scene):
             "asperity_area_m2_per_m": self.asp_area,
             "element_size_m": d,
         }
+        if notes:
+            out["warnings"] = notes
         sb = self.material.get("tensile_strength")
         if out["adhesion_stress_Pa"] is not None and sb:
             out["adhesion_over_strength"] = out["adhesion_stress_Pa"] / sb
@@ -281,7 +354,10 @@ class AsperityContact(Scene):
         ax[0].plot(a["sliding_m"] * 1e3, a["normal_force_N"], label="normal")
         ax[0].set_ylabel("driven-layer reaction [N]")
         ax[0].legend(fontsize=8)
-        ttl = f"regime: {summary['regime']} ({summary['regime_detail']})"
+        ttl = f"regime: {summary['regime']} ({summary['regime_detail']}"
+        if summary.get("regime_rule"):
+            ttl += f"; rule {summary['regime_rule']['rule']}"
+        ttl += ")"
         if summary.get("adhesion_stress_Pa") is not None:
             ttl += f", sigma_0 = {summary['adhesion_stress_Pa'] / 1e6:.0f} MPa"
         ax[0].set_title(ttl, fontsize=9)
