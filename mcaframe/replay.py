@@ -1146,8 +1146,10 @@ def add_commands(subparsers) -> None:
     p.add_argument("--movie", metavar="OUT", help="render the run to OUT.gif (or OUT.mp4 with imageio-ffmpeg)")
     p.add_argument("--fps", type=float, default=10.0, help="movie frames per second (default 10)")
     p.add_argument("--stride", type=_int, default=1, help="movie: every K-th frame (default 1)")
-    p.add_argument("--export", type=_int, metavar="N", help="write frame N (negative: from the end)")
-    p.add_argument("--format", choices=("csv", "npz"), default=None, help="export format (default npz)")
+    p.add_argument("--export", metavar="N|all|LIST", help="write frame N (negative: from the end); "
+                   "with --format extxyz/vtu also 'all', '0,-1' or '0:100:10' (mcaframe/export.py)")
+    p.add_argument("--format", choices=("csv", "npz", "extxyz", "vtu"), default=None,
+                   help="export format: csv, npz (one frame; default npz), extxyz (OVITO, ASE), vtu (ParaView)")
     p.add_argument("-o", "--output", help="export file (default <stem>_frameNNNNN.<format>)")
     p.add_argument("--outdir", help="PNG directory (default: next to FILE)")
     p.add_argument("--no-bonds", action="store_true", help="do not draw the bond network")
@@ -1165,6 +1167,9 @@ def add_commands(subparsers) -> None:
 
 
 def _replay_entry(args: argparse.Namespace) -> int:
+    from mcaframe.export import handle_replay_args   # extxyz / vtu, several frames
+    if (rc := handle_replay_args(args)) is not None:
+        return rc
     if args.export is not None and args.format is None:
         args.format = "npz"
     if args.export is None and (args.format is not None or args.output is not None):
