@@ -27,10 +27,11 @@ def _cmd_run(args) -> int:
                         file="--set", value=args.set[0])
     summary = run_recipe(recipe, args.out, progress=not args.no_progress, quiet=args.quiet,
                          resume=args.resume)
-    keep = {k: v for k, v in summary.items() if k not in ("recipe", "versions", "laws", "plots")}
-    if not args.quiet:
-        print(json.dumps(keep, indent=2, default=str))
-        print(f"results in {args.out}/summary.json", file=sys.stderr)
+    if args.json:                      # the whole summary; otherwise it goes only to its file
+        print(json.dumps(summary, indent=2, default=str))
+    elif not args.quiet:
+        from .progress import summary_table
+        print(summary_table(summary, os.path.join(args.out, "summary.json")))
     return 0 if summary.get("status") == "completed" else 130
 
 
@@ -71,8 +72,12 @@ def _cmd_scenes(args) -> int:
 
 
 def main(argv=None) -> int:
+    from . import __version__
     ap = argparse.ArgumentParser(prog="mcaframe", description="mcaframe: movable cellular "
                                  "automata (2D DEM) for deformation, fracture and adhesive wear.")
+    ap.add_argument("--version", action="version", version=f"mcaframe {__version__}")
+    ap.add_argument("-v", "--verbose", action="count", default=0, help="more detail on stderr")
+    ap.add_argument("-q", dest="log_quiet", action="store_true", help="only warnings and errors on stderr")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run a recipe")
     r.add_argument("recipe", nargs="?", help="recipe file (TOML); optional with --resume")
@@ -80,8 +85,13 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a recipe value by its dotted path (repeatable)")
-    r.add_argument("--no-progress", action="store_true")
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--no-progress", action="store_true",
+                   help="no progress bar or progress lines (the other messages stay)")
+    r.add_argument("-q", "--quiet", action="store_true",
+                   help="nothing on stdout or stderr but warnings and errors (results go to --out)")
+    r.add_argument("--json", action="store_true",
+                   help="print the whole summary as JSON on stdout (default: a short table; "
+                        "summary.json always has it all)")
     r.set_defaults(func=_cmd_run)
     t = sub.add_parser("threshold", help="bisect a recipe value for the switch from low to high wear")
     t.add_argument("recipe", help="recipe file (TOML) of a scene that reports a wear regime")
@@ -102,6 +112,8 @@ def main(argv=None) -> int:
     except ImportError:
         pass
     args = ap.parse_args(argv)
+    from .progress import setup_logging
+    setup_logging(args.verbose, args.log_quiet or bool(getattr(args, "quiet", False)))
     try:
         return int(args.func(args) or 0)
     except UserError as e:
@@ -110,6 +122,13 @@ def main(argv=None) -> int:
     except FloatingPointError as e:
         print(f"error: the simulation became unstable: {e}", file=sys.stderr)
         return 3
+    except ModuleNotFoundError as e:
+        from .extras import missing_extra_message
+        msg = missing_extra_message(e.name or "")
+        if msg is None:
+            raise
+        print(f"error: {msg}", file=sys.stderr)
+        return 2
     except BrokenPipeError:
         # the reader of our output went away (``mcaframe replay run.mcap | head``): not an
         # error; stdout goes to /dev/null so that the flush at exit does not complain either

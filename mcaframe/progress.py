@@ -161,7 +161,7 @@ def compile_kernel(integ, quiet: bool = False, stream=None) -> float:
     stream = stream if stream is not None else sys.stderr
     key = "parallel" if getattr(integ, "parallel", None) or _is_parallel(integ) else "serial"
     cached = kernel_is_compiled(integ.kernel)
-    say = (lambda text: print(text, file=stream, flush=True)) if not quiet else log.debug
+    say = (lambda text: _say(text, stream)) if not quiet else log.debug
     if cached is False:
         say(f"  compiling the kernel (first run on this machine, about "
             f"{_expected_compile_s(key):.0f} s)...")
@@ -178,3 +178,70 @@ def _is_parallel(integ) -> bool:
     py = getattr(integ.kernel, "py_func", None)
     g = getattr(py, "__globals__", {}) if py is not None else {}
     return bool(g.get("PARALLEL", False))
+
+
+# --------------------------------------------------------------------------------------------
+# the command line's console: logging levels and the end-of-run table
+# --------------------------------------------------------------------------------------------
+def setup_logging(verbose: int = 0, quiet: bool = False) -> None:
+    """Messages of the ``mcaframe`` logger to stderr: warnings only with ``-q``, information by
+    default, debugging detail with ``-v``."""
+    level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
+    logger = logging.getLogger("mcaframe")
+    logger.setLevel(level)
+    if not any(getattr(h, "_mcaframe", False) for h in logger.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("%(message)s"))
+        h._mcaframe = True
+        logger.addHandler(h)
+        logger.propagate = False
+
+
+def _say(text: str, stream) -> None:
+    if log.handlers:
+        log.info(text)
+    else:
+        print(text, file=stream, flush=True)
+
+
+def _value_text(v) -> str | None:
+    if isinstance(v, bool) or isinstance(v, str):
+        return str(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return None
+
+
+def summary_table(summary: dict, path=None, max_rows: int = 18) -> str:
+    """A short table of a run's results for stdout: the scene's top-level numbers and labels
+    (regime, fragments, worn mass, forces, fitted moduli, ...), the energy-balance residual and
+    the run's steps and time, then where the whole summary is."""
+    skip = {"recipe", "resolved", "laws", "versions", "plots", "overrides", "recipe_source",
+            "energy", "run"}
+    rows = []
+    for k, v in summary.items():
+        if k in skip:
+            continue
+        t = _value_text(v)
+        if t is not None:
+            rows.append((k, t))
+    more = max(0, len(rows) - max_rows)
+    rows = rows[:max_rows]
+    if more:
+        rows.append(("...", f"and {more} more in the file"))
+    e = summary.get("energy") or {}
+    if e.get("external_work"):
+        rows.append(("energy balance residual",
+                     f"{100.0 * e.get('balance_residual', 0.0) / e['external_work']:.3g} % of W_ext"))
+    r = summary.get("run") or {}
+    if r:
+        rows.append(("steps", f"{r.get('steps')} ({r.get('elements')} elements, "
+                              f"{r.get('wall_time_s', 0.0):.1f} s stepping, "
+                              f"{r.get('compile_time_s', 0.0):.1f} s compile)"))
+    w = max((len(k) for k, _ in rows), default=0)
+    lines = [f"  {k:<{w}}  {v}" for k, v in rows]
+    if path is not None:
+        lines.append(f"results: {path}  (mcaframe run ... --json prints it all)")
+    return "\n".join(lines)
