@@ -1,0 +1,269 @@
+"""The sweep machinery (mcaframe.sweep): grid expansion, threshold searches, open-ended and
+failing points, resume, and the same results from 1 and 2 workers -- on a real Dask
+LocalCluster.
+
+Most tests use the synthetic runner of ``tests/sweep_synthetic.py``: it writes a run folder at
+once, with a regime that switches at a known stress (400 MPa - 2000 MPa * mu), so each check
+has an independent expectation (the bracket must hold the known switch and be no wider than
+the tolerance).  One test runs the real coarse asperity scene through the same machinery.
+No test waits on a timer: the engine returns when every future is in.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mcaframe.errors import UserError
+from mcaframe.sweep import load_sweep, run_sweep
+from mcaframe.sweep.search import Search, rounds_needed
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).parent))
+import sweep_synthetic  # noqa: E402
+
+
+def _write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text.replace("RECIPE", str(ROOT / "recipes" / "asperity_contact_small.toml")))
+    return p
+
+
+SYN = '''
+[sweep]
+recipe = "RECIPE"
+runner = "sweep_synthetic:run"
+[grid]
+"laws.friction.coefficient" = MUS
+[threshold]
+key = "laws.adhesion.stress"
+lo = "0 MPa"
+hi = "900 MPa"
+tol = "TOL MPa"
+sections = SECTIONS
+'''
+
+
+def _syn(tmp_path, mus="[0.0, 0.1]", tol=20, sections="1", name="s.toml"):
+    return _write(tmp_path, SYN.replace("MUS", mus).replace("TOL", str(tol))
+                  .replace("SECTIONS", sections), name)
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=None)
+    c = Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# --- the sweep file ---------------------------------------------------------------------
+
+def test_grid_expansion_lists_ranges_logs_and_zips(tmp_path):
+    p = _write(tmp_path, '''
+[sweep]
+recipe = "RECIPE"
+[grid]
+"laws.friction.coefficient" = [0.0, 0.1]
+"material.hardening_modulus" = { start = "1 GPa", stop = "100 GPa", num = 3, spacing = "log" }
+"scene.clearance" = { start = "20 um", stop = "60 um", step = "20 um" }
+[[grid.zip]]
+"scene.element_size" = ["50 um", "25 um"]
+"scene.thickness" = ["50 um", "25 um"]
+''')
+    spec = load_sweep(p)
+    pts = spec.points()
+    assert len(pts) == 2 * 3 * 3 * 2
+    ke = sorted({p["material.hardening_modulus"][1] for p in pts})
+    assert ke == pytest.approx([1e9, 1e10, 1e11], rel=1e-12)
+    cl = sorted({p["scene.clearance"][1] for p in pts})
+    assert cl == pytest.approx([20e-6, 40e-6, 60e-6], rel=1e-12)
+    # zipped keys vary together: never 50 um elements with a 25 um thickness
+    assert {(round(p["scene.element_size"][1] * 1e6, 9), round(p["scene.thickness"][1] * 1e6, 9))
+            for p in pts} == {(50.0, 50.0), (25.0, 25.0)}
+    # every point is a valid recipe: the scene reads the value the grid says
+    from mcaframe.recipe import load_recipe
+    from mcaframe.units import to_si
+    for pt in (pts[0], pts[-1]):
+        rec = load_recipe(spec.recipe, [f"{k}={t}" for k, (t, _) in pt.items()])
+        got = to_si(rec.section("scene")["clearance"], "m", source="t", key="scene.clearance")
+        assert got == pytest.approx(pt["scene.clearance"][1], rel=1e-12)
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[sweep]\nrecipe = "RECIPE"\n[grid]\n"laws.friction" = [1]\n[oops]\n', "oops"),
+    ('[sweep]\nrecipe = "RECIPE"\n[grid]\n"friction" = [1]\n', "grid.friction"),
+    ('[sweep]\nrecipe = "RECIPE"\n[grid]\n"run.damping" = { start = 0, stop = 1 }\n', "grid.run.damping"),
+    ('[sweep]\nrecipe = "RECIPE"\n[[grid.zip]]\n"run.damping" = [0, 1]\n"run.drag" = [0]\n', "grid.zip[0]"),
+    ('[sweep]\nrecipe = "RECIPE"\n[threshold]\nkey = "laws.adhesion.stress"\nlo = "1 MPa"\n'
+     'hi = "0.5 MPa"\ntol = "1 MPa"\n', "threshold.hi"),
+    ('[sweep]\nrecipe = "RECIPE"\n[threshold]\nkey = "laws.adhesion.stress"\nlo = "1 MPa"\n'
+     'hi = "5 m"\ntol = "1 MPa"\n', "threshold.hi"),
+    ('[sweep]\nrecipe = "nothere.toml"\n', "sweep.recipe"),
+])
+def test_bad_sweep_files_name_the_key(tmp_path, text, key):
+    with pytest.raises(UserError) as e:
+        load_sweep(_write(tmp_path, text))
+    assert f"'{key}'" in str(e.value) or key in str(e.value)
+    assert str(tmp_path) in str(e.value)
+
+
+# --- the search, without Dask -----------------------------------------------------------
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("star", [0.123, 0.5, 0.987])
+def test_ksection_brackets_the_known_switch(k, star):
+    s = Search(0.0, 1.0, 1e-3)
+    rounds = 0
+    while not s.done:
+        vals = s.next_values(k)
+        rounds += 1
+        for v in vals:
+            s.record(v, "high" if v > star else "low")
+    assert s.status == "converged"
+    a, b = s.bracket()
+    assert a <= star < b and b - a <= 1e-3
+    # ends in one round, then each round cuts the bracket by k + 1
+    assert rounds <= 1 + rounds_needed(1.0, 1e-3, k)
+    assert len(s.seen) <= 2 + k * rounds_needed(1.0, 1e-3, k)
+
+
+def test_open_ended_and_inverted_searches():
+    for regimes, status, bound in ((("high", "high"), "open_below", "< 0"),
+                                   (("low", "low"), "open_above", "> 1"),
+                                   (("high", "low"), "inverted", None)):
+        s = Search(0.0, 1.0, 0.1)
+        for v, r in zip(s.next_values(), regimes):
+            s.record(v, r)
+        assert s.done and s.status == status
+        assert s.result()["bound"] == bound
+        assert s.next_values() == []
+
+
+# --- on a LocalCluster --------------------------------------------------------------------
+
+def test_threshold_per_point_open_ended_and_failing_points(tmp_path, client):
+    spec = load_sweep(_syn(tmp_path, mus="[0.0, 0.1, 0.25, 0.5]", tol=20))
+    res = run_sweep(spec, tmp_path / "out", client=client, progress=False)
+    th = {float(t["laws.friction.coefficient"]): t for t in res.thresholds}
+    for mu in (0.0, 0.1):
+        t = th[mu]
+        assert t["status"] == "converged"
+        lo, hi = t["bracket_low_si"], t["bracket_high_si"]
+        assert lo <= sweep_synthetic.star(mu) < hi and hi - lo <= 20e6 * (1 + 1e-9)
+    assert th[0.25]["status"] == "open_below" and th[0.25]["bound"] == "< 0"
+    assert th[0.5]["status"] == "failed" and "synthetic divergence" in th[0.5]["error"]
+    assert res.failures == 2            # the two ends of the failing point, nothing else
+    # the tables on disk say the same
+    rows = _rows(tmp_path / "out" / "thresholds.csv")
+    assert [r["status"] for r in rows] == ["converged", "converged", "open_below", "failed"]
+    runs = _rows(tmp_path / "out" / "runs.csv")
+    assert sum(r["status"] == "diverged" for r in runs) == 2
+    assert all(r["message"] for r in runs if r["status"] != "completed")
+
+
+def test_a_runner_that_raises_is_recorded_and_the_sweep_goes_on(tmp_path, client):
+    spec = load_sweep(_syn(tmp_path, mus="[0.7, 0.0]", tol=100))
+    res = run_sweep(spec, tmp_path / "out", client=client, progress=False)
+    st = {float(t["laws.friction.coefficient"]): t["status"] for t in res.thresholds}
+    assert st == {0.7: "failed", 0.0: "converged"}
+    assert any("synthetic failure raised" in m for m in res.failure_messages)
+
+
+def test_the_cli_exits_nonzero_with_a_count_of_failures(tmp_path):
+    p = _syn(tmp_path, mus="[0.5]", tol=100)
+    env = {**__import__("os").environ, "PYTHONPATH": str(Path(__file__).parent)}
+    r = subprocess.run([sys.executable, "-m", "mcaframe.cli", "sweep", str(p), "--out",
+                        str(tmp_path / "o"), "--workers", "1", "--quiet"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 1, r.stderr
+    assert "2 run(s) failed" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_resume_repeats_no_completed_run(tmp_path, client, monkeypatch):
+    log = tmp_path / "executed.log"
+    monkeypatch.setenv("SWEEP_SYNTHETIC_LOG", str(log))
+    # the workers were started before the variable was set: pass it through the task's env
+    client.run(lambda p=str(log): __import__("os").environ.__setitem__("SWEEP_SYNTHETIC_LOG", p))
+    spec = load_sweep(_syn(tmp_path, mus="[0.0, 0.1]", tol=20))
+    first = run_sweep(spec, tmp_path / "out", client=client, progress=False, max_new_runs=5)
+    assert first.interrupted and first.runs_executed == 5
+    second = run_sweep(spec, tmp_path / "out", client=client, progress=False)
+    assert not second.interrupted and second.runs_reused >= 5
+    lines = log.read_text().splitlines()
+    keys = {r["run_key"] for r in _rows(tmp_path / "out" / "runs.csv")}
+    # every run was executed exactly once over the two calls
+    assert len(lines) == len(set(lines)) == len(keys)
+    # and the result is that of an uninterrupted sweep
+    fresh = run_sweep(spec, tmp_path / "fresh", client=client, progress=False)
+    a = [(t["point"], t["bracket_low"], t["bracket_high"]) for t in second.thresholds]
+    b = [(t["point"], t["bracket_low"], t["bracket_high"]) for t in fresh.thresholds]
+    assert sorted(a) == sorted(b)
+    client.run(lambda: __import__("os").environ.pop("SWEEP_SYNTHETIC_LOG", None))
+
+
+def _table(path, drop=("wall_time_s",)):
+    return [{k: v for k, v in r.items() if k not in drop} for r in _rows(path)]
+
+
+def test_same_tables_from_one_and_two_workers(tmp_path):
+    spec = load_sweep(_syn(tmp_path, mus="[0.0, 0.1, 0.25]", tol=30, sections="1"))
+    r1 = run_sweep(spec, tmp_path / "w1", workers=1, progress=False)
+    r2 = run_sweep(spec, tmp_path / "w2", workers=2, progress=False)
+    assert r1.failures == r2.failures == 0
+    assert _table(tmp_path / "w1" / "thresholds.csv") == _table(tmp_path / "w2" / "thresholds.csv")
+    assert _table(tmp_path / "w1" / "runs.csv") == _table(tmp_path / "w2" / "runs.csv")
+
+
+def test_auto_sections_hold_the_switch_and_use_idle_workers(tmp_path, client):
+    """One search on two workers: "auto" evaluates two interior points per round (a
+    trisection), so it needs fewer rounds than bisection for the same tolerance."""
+    spec = load_sweep(_syn(tmp_path, mus="[0.0]", tol=10, sections='"auto"'))
+    res = run_sweep(spec, tmp_path / "out", client=client, progress=False)
+    t = res.thresholds[0]
+    assert t["status"] == "converged"
+    assert t["bracket_low_si"] <= 400e6 < t["bracket_high_si"]
+    assert t["bracket_high_si"] - t["bracket_low_si"] <= 10e6 * (1 + 1e-9)
+    interior = t["runs"] - 2
+    # 2 points per round in at most 5 rounds (the last may need only one point), against 7
+    # rounds of one point for bisection
+    assert rounds_needed(900, 10, 1) < interior <= 2 * rounds_needed(900, 10, 2)
+
+
+def test_real_runs_of_the_coarse_scene(tmp_path, client):
+    """Two short real runs of the coarse asperity scene as one sweep: each is a normal run in
+    its own folder, and a second call reuses both."""
+    p = _write(tmp_path, '''
+[sweep]
+recipe = "RECIPE"
+set = ["scene.sliding_distance=\\"0.12 mm\\"", "scene.wear_every=1"]
+[grid]
+"laws.adhesion.stress" = ["0 MPa", "460 MPa"]
+''')
+    spec = load_sweep(p)
+    res = run_sweep(spec, tmp_path / "out", client=client, progress=False)
+    assert res.failures == 0 and res.runs_executed == 2
+    for r in res.runs:
+        assert r["status"] == "completed" and r["regime"] in ("low", "high")
+        folder = tmp_path / "out" / r["folder"]
+        s = json.loads((folder / "summary.json").read_text())
+        assert s["run"]["threads"] == 1                # workers run the serial kernel
+        assert (folder / "load_curve.csv").is_file()
+        assert float(r["energy_residual"]) == pytest.approx(
+            s["energy"]["balance_residual"] / s["energy"]["external_work"])
+    again = run_sweep(spec, tmp_path / "out", client=client, progress=False)
+    assert again.runs_executed == 0 and again.runs_reused == 2
