@@ -52,6 +52,37 @@ def _cmd_threshold(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .sweep import load_sweep, run_sweep
+    spec = load_sweep(args.sweep, args.set or [])
+    res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+                    progress=not args.quiet)
+    if res.interrupted:
+        print(f"interrupted: {res.runs_executed} run(s) finished in this call; the completed "
+              "runs are kept -- the same command resumes", file=sys.stderr)
+        return 130
+    print(f"{len(spec.points())} point(s): {res.runs_executed} run(s) executed, "
+          f"{res.runs_reused} reused, {res.failures} failed, {res.wall_time_s:.0f} s; "
+          f"tables in {args.out}/runs.csv" + (", thresholds.csv" if spec.threshold else "")
+          + (f"; figure {res.figure}" if res.figure else ""))
+    for t in sorted(res.thresholds, key=lambda t: t["point"]):
+        where = ", ".join(f"{k}={t[k]}" for k in spec.varied_keys) or "(one point)"
+        if t.get("bound"):
+            val = f"{t['key']} {t['bound']} {t['unit']}"
+        elif t.get("bracket_low") is not None:
+            val = f"{t['key']} in [{t['bracket_low']:.6g}, {t['bracket_high']:.6g}] {t['unit']}"
+        else:
+            val = f"{t['key']}: {t.get('error') or 'no bracket'}"
+        print(f"  {where}: {val} ({t['status']}, {t['runs']} runs)")
+    if res.failures:
+        for m in res.failure_messages[:10]:
+            print(f"  failed: {m}", file=sys.stderr)
+        print(f"error: {res.failures} run(s) failed (listed in {args.out}/runs.csv with their "
+              "messages)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_laws(args) -> int:
     from .laws import FAMILIES
     from .registry import laws
@@ -104,6 +135,18 @@ def main(argv=None) -> int:
                    help="override another recipe value for every run (repeatable)")
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=_cmd_threshold)
+    w = sub.add_parser("sweep", help="run a parameter sweep / threshold study on Dask "
+                       "(docs/sweeps.md)")
+    w.add_argument("sweep", help="sweep file (TOML), e.g. sweeps/fig5a_hardening.toml")
+    w.add_argument("--out", required=True, help="folder for the runs and the results tables")
+    w.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per available core)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask scheduler instead, e.g. tcp://host:8786")
+    w.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a recipe value for every run (repeatable)")
+    w.add_argument("--quiet", action="store_true", help="no progress lines")
+    w.set_defaults(func=_cmd_sweep)
     sub.add_parser("laws", help="list the available laws and their parameters").set_defaults(func=_cmd_laws)
     sub.add_parser("scenes", help="list the available scenes and their keys").set_defaults(func=_cmd_scenes)
     try:
