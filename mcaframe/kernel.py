@@ -25,6 +25,13 @@ Caching, in two levels:
 function cannot be imported by name (defined inside a function, e.g. in a test) and an
 unwritable cache folder (or any other failure of the disk cache, with a warning) fall back to
 an in-memory kernel that is compiled in every process.
+
+The cache runs code (Numba's index and data files are pickles, and hold machine code), so it is
+used only where this user alone can have written it: the folders are created with mode 0700, a
+folder that another user owns or that the group or others may write is not used (in-memory
+kernel, one warning), a file in it that fails the same check is deleted unread, the kernel
+module is compiled from the generated source (never from a ``.pyc``), and a damaged cache file
+is reported once, recompiled and replaced.  See :mod:`mcaframe._numba_cache`.
 """
 from __future__ import annotations
 
@@ -40,12 +47,18 @@ from pathlib import Path
 
 import numba as nb
 
+from . import _numba_cache as _nbc
 from . import layout as _layout
 from . import step as _step
 from .step import (  # noqa: F401  (re-exported: the control vector layout)
     BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
     C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, N_CTRL, UNBONDED,
 )
+
+# a read-only package and no writable cache folder: Numba functions declared with cache=True
+# (neighbours, analysis) get a private per-process cache and one warning instead of failing at
+# import (the integrator imports this module before mcaframe.system)
+_nbc.install_fallback_locator()
 
 _CACHE: dict = {}
 _N_MEM = 0          # in-memory kernels made in this process (unique module names)
@@ -185,11 +198,9 @@ def _build(fams, many, parallel, secant, uniform):
         h.update(nb.__version__.encode())
         h.update(sys.version.encode())
         name = "step_" + h.hexdigest()[:20]
-        try:
-            return _load_file(name, source)
-        except Exception as e:  # noqa: BLE001 -- any cache failure: compile in memory instead
-            warnings.warn(f"mcaframe: kernel disk cache unavailable ({type(e).__name__}: {e}); "
-                          "compiling in memory", RuntimeWarning, stacklevel=2)
+        kern = _load_cached(name, source)
+        if kern is not None:
+            return kern
     # in memory: the same template, the law functions handed over as the module global _LAWS,
     # imported from a private temporary folder (nothing is cached)
     source = _specialise(template, _config(fams, many, parallel, secant, uniform, None, False))
@@ -201,24 +212,86 @@ def _build(fams, many, parallel, secant, uniform):
                    {"_LAWS": fns}, register=False)
 
 
-def _load_file(name: str, source: str):
+def _load_cached(name: str, source: str):
+    """The kernel module ``name`` from the disk cache (written first if needed), or None with a
+    warning when the cache folder cannot be used (not writable, not private, any failure)."""
+    try:
+        return _load_file(name, source)
+    except _NotWritable:
+        _nbc.warn_once("no-writable-folder", _nbc.NO_WRITABLE_FOLDER)
+    except _UnsafeCache as e:
+        _nbc.warn_once(("unsafe-kernel-folder", str(cache_dir())),
+                       f"mcaframe: not using the kernel cache folder ({e}); compiling in "
+                       "memory (make it private: owned by you, chmod 700, or delete it)")
+    except Exception as e:  # noqa: BLE001 -- any cache failure: compile in memory instead
+        warnings.warn(f"mcaframe: kernel disk cache unavailable ({type(e).__name__}: {e}); "
+                      "compiling in memory", RuntimeWarning, stacklevel=3)
+    return None
+
+
+class _UnsafeCache(Exception):
+    pass
+
+
+def _private_cache_folder() -> Path:
+    """The kernel folder, created with mode 0700, after checking that it and the folder above
+    it are this user's alone (see :mod:`mcaframe._numba_cache` for the threat model)."""
     folder = cache_dir()
-    path = folder / f"{name}.py"
-    if not path.exists() or path.read_text(encoding="utf-8") != source:
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = folder / f".{name}.{os.getpid()}.tmp"
-        tmp.write_text(source, encoding="utf-8")
-        os.replace(tmp, path)                     # atomic: concurrent runs never see half a file
+    try:
+        _nbc.make_private_dir(folder)
+    except OSError as e:
+        raise _NotWritable(str(e)) from None
+    for f in (folder.parent, folder):
+        why = _nbc.unsafe_reason(f)
+        if why:
+            raise _UnsafeCache(f"{f}: {why}")
+    pyc = folder / "__pycache__"              # Numba's in-tree cache of the kernel modules
+    try:
+        _nbc.make_private_dir(pyc)
+    except OSError as e:
+        raise _NotWritable(str(e)) from None
+    why = _nbc.unsafe_reason(pyc)
+    if why:
+        raise _UnsafeCache(f"{pyc}: {why}")
+    if not os.access(folder, os.W_OK) or not os.access(pyc, os.W_OK):
+        raise _NotWritable(f"{folder} is not writable")
+    return folder
+
+
+class _NotWritable(Exception):
+    pass
+
+
+def _load_file(name: str, source: str):
     mod_name = f"mcaframe_kernel_{name}"
     if mod_name in sys.modules:
         return sys.modules[mod_name].run_steps
-    return _import(mod_name, path, None, {}, register=True)
+    folder = _private_cache_folder()
+    path = folder / f"{name}.py"
+    # a kernel file that another user could have written is replaced; in every case the code
+    # that runs is ``source`` itself (compiled here, never a .pyc from the folder), and the
+    # file only has to hold the same text for Numba's cache stamp
+    if (_nbc.unsafe_reason(path, follow=False) or not path.exists()
+            or path.read_text(encoding="utf-8") != source):
+        tmp = folder / f".{name}.{os.getpid()}.tmp"
+        try:
+            tmp.unlink()
+        except FileNotFoundError:
+            pass
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(source)
+        os.replace(tmp, path)                     # atomic: concurrent runs never see half a file
+    return _import(mod_name, path, source, {}, register=True, write=False)
 
 
-def _import(mod_name: str, path: Path, source: str | None, globals_: dict, register: bool):
-    """Import the generated module at ``path`` (written first if ``source`` is given) with
-    ``globals_`` set before its code runs; return its ``run_steps``."""
-    if source is not None:
+def _import(mod_name: str, path: Path, source: str, globals_: dict, register: bool,
+            write: bool = True):
+    """Import ``source`` as the module ``mod_name`` backed by the file ``path`` (written first
+    if ``write``) with ``globals_`` set before its code runs; return its ``run_steps``.  The
+    code is compiled from ``source``, never read from a ``.pyc``; Numba's disk caches of the
+    module's functions get the checks of :mod:`mcaframe._numba_cache`."""
+    if write:
         path.write_text(source, encoding="utf-8")
     spec = importlib.util.spec_from_file_location(mod_name, path)
     mod = importlib.util.module_from_spec(spec)
@@ -226,7 +299,8 @@ def _import(mod_name: str, path: Path, source: str | None, globals_: dict, regis
     if register:
         sys.modules[mod_name] = mod
     try:
-        spec.loader.exec_module(mod)
+        exec(compile(source, str(path), "exec", dont_inherit=True), mod.__dict__)
+        _nbc.guard_module(mod)
         return mod.run_steps
     except BaseException:
         sys.modules.pop(mod_name, None)      # never leave a half-imported kernel module
