@@ -6,6 +6,7 @@
     file = "fig5a.png"
     x = "material.hardening_modulus"        # a grid key; its SI value ...
     x_divide = "material.youngs_modulus"    # ... divided by this recipe value (or a number)
+    # x_reciprocal = true; x_times = "scene.height"   # e.g. L / delta from delta
     x_label = "K_e / E"
     x_log = true
     y_divide = "material.tensile_strength"  # the threshold divided by this (or a number)
@@ -37,7 +38,7 @@ from ..errors import UserError
 
 __all__ = ["make_figure", "fit_logistic", "logistic"]
 
-PLOT_KEYS = ("file", "title", "x", "x_divide", "x_label", "x_log", "y", "y_divide", "y_label",
+PLOT_KEYS = ("file", "title", "x", "x_divide", "x_times", "x_reciprocal", "x_label", "x_log", "y", "y_divide", "y_label",
              "series", "fit", "paper")
 
 
@@ -116,10 +117,18 @@ def make_figure(spec, res, out: Path) -> str | None:
                         value=skey, allowed=", ".join(spec.varied_keys))
     points = spec.points()
     series: dict[str, list] = {}
+
+    def xval(p):
+        v = p[xkey][1]
+        if pl.get("x_reciprocal"):
+            v = 1.0 / v
+        return v * _divisor(spec, p, pl.get("x_times"), "x_times") / \
+            _divisor(spec, p, pl.get("x_divide"), "x_divide")
+
     if spec.threshold is not None:
         for t in res.thresholds:
             p = points[t["point"]]
-            x = p[xkey][1] / _divisor(spec, p, pl.get("x_divide"), "x_divide")
+            x = xval(p)
             yd = _divisor(spec, p, pl.get("y_divide"), "y_divide")
             lo = t.get("bracket_low_si")
             hi = t.get("bracket_high_si")
@@ -130,7 +139,7 @@ def make_figure(spec, res, out: Path) -> str | None:
         ycol = pl.get("y", "wear_mass_kg")
         for r in res.runs:
             p = points[r["point"]]
-            x = p[xkey][1] / _divisor(spec, p, pl.get("x_divide"), "x_divide")
+            x = xval(p)
             yd = _divisor(spec, p, pl.get("y_divide"), "y_divide")
             v = r.get(ycol)
             name = p[skey][0].strip('"') if skey else ""
