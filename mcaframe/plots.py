@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 
 from mcaframe.snapshot import BONDED
 
-__all__ = ["plot_structure", "plot_bonds", "plot_evolution", "bond_segments"]
+__all__ = ["plot_structure", "plot_bonds", "plot_evolution", "bond_segments", "figure_api"]
 
 _CMAP = "gray_r"          # 0 -> white, vmax -> black
 _PANEL_W_IN = 6.0         # width of one panel [inch]
@@ -212,3 +212,26 @@ def plot_evolution(frames: Sequence[dict], path, labels: Sequence[str] | None = 
     fig.colorbar(coll, cax=cax, label="plastic strain intensity")
     _save(fig, path)
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# For the scenes' load-curve plots: the two pyplot calls they use, on Figure objects
+# ---------------------------------------------------------------------------------------------
+class _FigureAPI:
+    """``subplots`` and ``close`` as in pyplot, but on :class:`~matplotlib.figure.Figure`
+    objects with an Agg canvas: no backend is selected or switched, no figure is registered
+    with pyplot, and nothing pops up in a notebook or a GUI session.  The scenes' ``plot()``
+    methods use it as ``from mcaframe.plots import figure_api as plt``."""
+
+    @staticmethod
+    def subplots(nrows: int = 1, ncols: int = 1, *, figsize=None, dpi=None, **kw):
+        fig = Figure(figsize=figsize, dpi=dpi)
+        FigureCanvasAgg(fig)
+        return fig, fig.subplots(nrows, ncols, **kw)
+
+    @staticmethod
+    def close(fig=None) -> None:
+        """Nothing to close: the figure is garbage once the caller drops it."""
+
+
+figure_api = _FigureAPI()

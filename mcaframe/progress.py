@@ -189,7 +189,10 @@ def setup_logging(verbose: int = 0, quiet: bool = False) -> None:
     level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
     logger = logging.getLogger("mcaframe")
     logger.setLevel(level)
-    if not any(getattr(h, "_mcaframe", False) for h in logger.handlers):
+    ours = [h for h in logger.handlers if getattr(h, "_mcaframe", False)]
+    if ours:
+        ours[0].setStream(sys.stderr)      # the stderr of this call (tests swap it)
+    else:
         h = logging.StreamHandler(sys.stderr)
         h.setFormatter(logging.Formatter("%(message)s"))
         h._mcaframe = True

@@ -332,9 +332,7 @@ class AsperityContact(Scene):
 
     def plot(self, rows, summary, out_dir):
         from mcaframe.plots import plot_evolution
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from mcaframe.plots import figure_api as plt   # Figure objects: the caller's backend stays
         out = []
         frames, labels = [], []
         for k in ("start", "mid-pass", "end"):

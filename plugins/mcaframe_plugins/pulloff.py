@@ -338,9 +338,7 @@ class PullOff(Scene):
         return out
 
     def plot(self, rows, summary, out_dir):
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from mcaframe.plots import figure_api as plt   # Figure objects: the caller's backend stays
         a = columns(rows)
         fig, ax = plt.subplots(2, 1, figsize=(6, 5))
         att = a["separated"] == 0

@@ -221,9 +221,7 @@ class SimpleShear(Scene):
         return out
 
     def plot(self, rows, summary, out_dir):
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from mcaframe.plots import figure_api as plt   # Figure objects: the caller's backend stays
         a = columns(rows)
         fig, ax = plt.subplots(figsize=(6, 4.2))
         ax.plot(a["shear_strain"] * 100, a["shear_stress_Pa"] / 1e6, label="tau (driven reaction)")

@@ -233,9 +233,7 @@ class Sliding(Scene):
         return out
 
     def plot(self, rows, summary, out_dir):
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from mcaframe.plots import figure_api as plt   # Figure objects: the caller's backend stays
         a = columns(rows)
         fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
         ax[0].plot(a["time_s"] * 1e6, a["tangential_force_N"], label="T (tangential)")

@@ -245,9 +245,7 @@ class Tension(Scene):
         return out
 
     def plot(self, rows, summary, out_dir):
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from mcaframe.plots import figure_api as plt   # Figure objects: the caller's backend stays
         a = columns(rows)
         fig, ax = plt.subplots(figsize=(6, 4.2))
         ax.plot(a["strain_yy"] * 100, a["stress_yy_Pa"] / 1e6, label="axial stress (grip reaction)")

@@ -1,0 +1,151 @@
+"""Command-line conventions: --version, python -m mcaframe, quiet non-TTY output, the one-line
+error of a core install asked for a Rerun recording, the compile notice, the progress bar, and a
+run that leaves the caller's matplotlib backend alone.
+
+Runs are the tension specimen at 0.2 % strain (serial, 512 elements, about 2 s).
+"""
+from __future__ import annotations
+
+import importlib.metadata
+import io
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+import mcaframe
+
+ROOT = Path(__file__).resolve().parents[1]
+TENSION = str(ROOT / "recipes" / "uniaxial_tension.toml")
+SHORT = ["--set", "scene.strain=0.002", "--set", "run.parallel=false"]
+
+
+def _py(*args, **kw):
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=300, **kw)
+
+
+def test_version_and_python_m():
+    r = _py("-m", "mcaframe", "--version")
+    assert r.returncode == 0
+    # the installed distribution's metadata (from pyproject.toml), not the module's own string
+    assert r.stdout.strip() == f"mcaframe {importlib.metadata.version('mcaframe')}"
+    assert mcaframe.__version__ == importlib.metadata.version("mcaframe")
+    r = _py("-m", "mcaframe", "run", "--help")
+    assert r.returncode == 0
+    text = " ".join(r.stdout.split())
+    for opt, words in (("--no-progress", "no progress bar"), ("-q, --quiet", "nothing on stdout"),
+                       ("--json", "print the whole summary as JSON")):
+        assert f"{opt} {words}" in text, (opt, text)          # each option has its help text
+
+
+def test_non_tty_run_has_no_control_codes_and_no_json(tmp_path):
+    r = _py("-m", "mcaframe", "run", TENSION, "--out", str(tmp_path / "a"), *SHORT)
+    assert r.returncode == 0, r.stderr
+    for stream in (r.stdout, r.stderr):
+        assert "\r" not in stream and "\x1b" not in stream
+    assert "step" in r.stderr                           # plain progress lines instead of a bar
+    assert not r.stdout.lstrip().startswith("{")       # a short table, not the JSON
+    assert len(r.stdout.splitlines()) < 30
+    assert str(tmp_path / "a" / "summary.json") in r.stdout
+    full = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert "youngs_modulus_Pa" in r.stdout and "recipe" in full
+
+
+
+def test_json_and_quiet(tmp_path, capsys):
+    from mcaframe.cli import main
+
+    assert main(["run", TENSION, "--out", str(tmp_path / "b"), *SHORT, "--json"]) == 0
+    out = capsys.readouterr().out
+    full = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert json.loads(out)["youngs_modulus_Pa"] == full["youngs_modulus_Pa"]
+    assert main(["run", TENSION, "--out", str(tmp_path / "c"), *SHORT, "-q"]) == 0
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err == ""
+
+
+def test_tty_progress_is_one_updating_bar():
+    from mcaframe.progress import Progress
+
+    buf = io.StringIO()
+    p = Progress(1000, True, stream=buf, tty=True)
+    for k in range(1, 101):
+        p(k * 10, 1000, 0.01 * k)
+    out = buf.getvalue()
+    assert "\r" in out                     # redrawn in place
+    assert out.count("\n") <= 1            # one line, closed at the end
+    assert "1000/1000" in out
+
+
+def test_core_install_without_rerun_gives_one_error(tmp_path):
+    # the core install lacks rerun-sdk and pyarrow: make them unimportable
+    code = textwrap.dedent(f"""
+        import sys
+        sys.modules["rerun"] = None
+        sys.modules["pyarrow"] = None
+        from mcaframe.cli import main
+        sys.exit(main(["run", {TENSION!r}, "--out", {str(tmp_path / 'r')!r},
+                       "--set", "scene.strain=0.002", "--set", 'outputs.rerun="run.rrd"']))
+    """)
+    r = _py("-c", code)
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in r.stderr
+    assert "outputs.rerun" in err[0] and 'pip install "mcaframe[rerun]"' in err[0]
+    assert not (tmp_path / "r" / "run.rrd").exists()
+
+
+def test_compile_notice_before_and_time_after(tmp_path, monkeypatch):
+    # a tiny Numba function with the disk cache, in a module of its own: the first call
+    # compiles (notice before, time after), a fresh dispatcher then finds it cached (no notice)
+    from mcaframe.progress import compile_kernel, kernel_is_compiled
+
+    monkeypatch.setenv("MCAFRAME_CACHE_DIR", str(tmp_path / "cache"))
+    mod = tmp_path / "tiny_kernel_mod.py"
+    mod.write_text("import numba\n@numba.njit(cache=True)\ndef run_steps(n):\n    return n + 1\n")
+    code = textwrap.dedent(f"""
+        import io, sys, importlib.util
+        from mcaframe.progress import compile_kernel
+        spec = importlib.util.spec_from_file_location("tiny_kernel_mod", {str(mod)!r})
+        m = importlib.util.module_from_spec(spec)
+        sys.modules["tiny_kernel_mod"] = m
+        spec.loader.exec_module(m)
+        class Integ:
+            kernel = m.run_steps
+            def compile(self):
+                import time; t = time.perf_counter(); m.run_steps(0); return time.perf_counter() - t
+        buf = io.StringIO()
+        compile_kernel(Integ(), stream=buf)
+        print(buf.getvalue(), end="")
+    """)
+    env = {**os.environ, "MCAFRAME_CACHE_DIR": str(tmp_path / "cache")}
+    first = _py("-c", code, env=env)
+    assert first.returncode == 0, first.stderr
+    lines = first.stdout.splitlines()
+    assert lines[0].startswith("  compiling the kernel (first run on this machine, about ")
+    assert lines[1].startswith("  compiled the kernel in ")
+    assert (tmp_path / "cache" / "kernels" / "compile_times.json").is_file()
+    second = _py("-c", code, env=env)
+    assert second.returncode == 0 and "compiling" not in second.stdout
+
+
+def test_run_leaves_the_matplotlib_backend_alone(tmp_path):
+    code = textwrap.dedent(f"""
+        import sys, matplotlib
+        matplotlib.use("svg")
+        from mcaframe.recipe import load_recipe
+        from mcaframe.runner import run_recipe
+        r = load_recipe({TENSION!r}, ["scene.strain=0.002", "run.parallel=false"])
+        s = run_recipe(r, {str(tmp_path / 't')!r}, progress=False, quiet=True)
+        assert s["plots"], s.get("plots")
+        print(matplotlib.get_backend(), "matplotlib.pyplot" in sys.modules)
+    """)
+    r = _py("-c", code)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["svg", "False"]
+    assert (tmp_path / "t" / "load_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
