@@ -186,8 +186,17 @@ class Integrator:
         return groups, meta
 
     def load_state(self, groups: dict, meta: dict, source: str = "checkpoint"):
+        """Continue from a checkpoint's state.  Everything is checked before the state is
+        touched: the shapes of the arrays, the element and material indices (the kernel does not
+        check bounds), and the stored time step against the stability limit of this material
+        (a damaged or crafted checkpoint gives a UserError, never a run that blows up)."""
         from .errors import UserError
         s = self.sys
+
+        def bad(what):
+            return UserError(f"damaged checkpoint: {what}", file=source,
+                             allowed="a checkpoint written by 'mcaframe run' for this recipe")
+
         try:
             if int(meta["n"]) != s.n:
                 raise UserError("checkpoint does not match the recipe's scene", file=source,
@@ -196,22 +205,55 @@ class Integrator:
             EI = np.stack([groups["element_ints"][n] for n in L.EI_FIELDS]).astype(np.int32)
             PF = np.stack([groups["pairs"][n] for n in L.P_FIELDS]).astype(s.dtype)
             PI = np.stack([groups["pair_ints"][n] for n in L.PI_FIELDS]).astype(np.int32)
+            acc = np.asarray(groups["integrator"]["acc"], np.float64)
+            saved = np.asarray(groups["integrator"]["ctrl"], np.float64)
+            dt, step = float(meta["dt"]), int(meta["step"])
+            ke_presc0, ke0 = float(meta["ke_presc0"]), float(meta["ke0"])
         except KeyError as e:
             raise UserError(f"checkpoint lacks the field {e}", file=source,
                             allowed="a checkpoint written by this version of mcaframe") from None
+        except (ValueError, TypeError) as e:
+            raise bad(f"arrays or values of the wrong shape or type ({e})") from None
+        if E.shape != (len(L.E_FIELDS), s.n) or EI.shape != (len(L.EI_FIELDS), s.n):
+            raise bad(f"element arrays of shape {E.shape[1:]}, the scene has {s.n} elements")
+        if PF.ndim != 2 or PI.shape != (len(L.PI_FIELDS), PF.shape[1]):
+            raise bad("pair arrays of different lengths")
+        if acc.shape != self.acc.shape or saved.ndim != 1 or not 0 < len(saved) <= N_CTRL:
+            raise bad("integrator arrays of the wrong length")
+        nmat = len(s.scene.materials)
+        if s.n and ((PI[L.QI] < 0).any() or (PI[L.QI] >= s.n).any()
+                    or (PI[L.QJ] < 0).any() or (PI[L.QJ] >= s.n).any()):
+            raise bad("pair element indices out of range")
+        if s.n and ((EI[L.IMAT] < 0).any() or (EI[L.IMAT] >= nmat).any()):
+            raise bad("element material indices out of range")
+        if step < 0:
+            raise bad(f"negative step number {step}")
+        if not (math.isfinite(dt) and 0.0 < dt <= self.dt_crit):
+            raise bad(f"stored time step {dt!r} s is not within the stability limit "
+                      f"0 < dt <= {self.dt_crit:.3e} s of this material")
+        try:
+            self._check_adhesion_stiffness(s, self.model, dt, source)
+        except UserError as e:
+            raise bad(f"stored time step {dt!r} s: {e}") from None
+        params = {}
+        for f, v in groups.get("law_params", {}).items():
+            v = np.asarray(v, np.float64)
+            if f not in self.model.params or v.shape != np.shape(self.model.params[f]):
+                raise UserError(f"the checkpoint's {f} parameters (shape {v.shape}) do not fit "
+                                "the recipe's laws", file=source,
+                                allowed="the recipe the checkpoint was written with")
+            params[f] = v.copy()
         s.E, s.EI = np.ascontiguousarray(E), np.ascontiguousarray(EI)
         s.PF, s.PI = np.ascontiguousarray(PF), np.ascontiguousarray(PI)
         s._csr()
-        self.acc[:] = groups["integrator"]["acc"]
-        saved = np.asarray(groups["integrator"]["ctrl"])
+        self.acc[:] = acc
         n = min(len(saved), N_CTRL)     # (checkpoints from before C_NCH have one entry less)
         self.ctrl[:n] = saved[:n]
-        for f, v in groups.get("law_params", {}).items():
-            self.model.params[f] = np.asarray(v, np.float64).copy()
-        self.dt = float(meta["dt"])
-        self.step = int(meta["step"])
+        self.model.params.update(params)
+        self.dt = dt
+        self.step = step
         self.t = self.step * self.dt
-        self.ke_presc0, self._ke0 = meta["ke_presc0"], meta["ke0"]
+        self.ke_presc0, self._ke0 = ke_presc0, ke0
 
     def _moved(self) -> bool:
         E = self.sys.E
