@@ -55,6 +55,13 @@ class SweepResult:
     failure_messages: list = field(default_factory=list)
 
 
+def _short(text: str) -> str:
+    """An override value for a progress line: numbers to 4 significant digits."""
+    import re
+    return re.sub(r"\d+\.\d{5,}(e[-+]?\d+)?", lambda m: f"{float(m.group(0)):.4g}",
+                  text.strip('"'))
+
+
 def run_key(recipe_data: dict) -> str:
     """A run's identity: the hash of its resolved recipe (canonical JSON)."""
     text = json.dumps(recipe_data, sort_keys=True, default=str, separators=(",", ":"))
@@ -143,7 +150,8 @@ class _Engine:
         if not self.parallel_given:
             ov.append("run.parallel=false")
         for k, (txt, _si) in self.points[i].items():
-            ov.append(f"{k}={txt}")
+            if txt is not None and k != "case":
+                ov.append(f"{k}={txt}")
         if value is not None:
             ov.append(f"{self.spec.threshold.key}={self.spec.threshold.value_text(value)}")
         return ov
@@ -151,7 +159,7 @@ class _Engine:
     def point_values(self, i: int, value) -> dict:
         row = {"point": i}
         for k, (txt, si) in self.points[i].items():
-            row[k] = txt.strip('"')
+            row[k] = "default" if txt is None else txt.strip('"')
             row[f"{k} [SI]"] = si
         th = self.spec.threshold
         if th is not None and value is not None:
@@ -254,8 +262,9 @@ class _Engine:
         else:
             pts_done = len({r["point"] for r in self.res.runs})
         eta = self.eta()
-        where = ", ".join(f"{k.split('.')[-1]}={v[0].strip(chr(34))}"
-                          for k, v in self.points[i].items()) if i is not None else ""
+        where = ", ".join(f"{k.split('.')[-1]}={_short(v[0])}"
+                          for k, v in self.points[i].items() if v[0] is not None) \
+            if i is not None else ""
         if value is not None:
             where += (", " if where else "") + f"{self.spec.threshold.key.split('.')[-1]}=" \
                      f"{value:.4g} {self.spec.threshold.unit}".rstrip()

@@ -87,7 +87,8 @@ def _divisor(spec, point: dict, what, key: str) -> float:
         return float(point[what][1])
     from ..recipe import load_recipe
     from .spec import to_si_number
-    ov = list(spec.fixed) + [f"{k}={t}" for k, (t, _si) in point.items()]
+    ov = list(spec.fixed) + [f"{k}={t}" for k, (t, _si) in point.items()
+                             if t is not None and k != "case"]
     data = load_recipe(spec.recipe, ov).resolved()
     node = data
     for part in what.split("."):

@@ -14,6 +14,8 @@
     [[grid.zip]]                                   # keys that vary together: one axis
     "scene.element_size" = ["50 um", "25 um"]
     "scene.thickness" = ["50 um", "25 um"]
+    case = ["coarse", "paper mesh"]                # optional labels of the zipped rows
+    # "@default" in a list leaves that key at the recipe's value for that point
 
     [threshold]                                    # optional: bisect a key at every grid point
     key = "laws.adhesion.stress"
@@ -156,8 +158,12 @@ def override_text(v, unit: str = "") -> str:
     return repr(float(v)) if isinstance(v, float) else repr(v)
 
 
+DEFAULT = "@default"      # in a list: leave this key at the recipe's value for that point
+
+
 def _values(raw, where: str, key: str) -> list:
-    """The values of one grid key as (override text, SI number or None)."""
+    """The values of one grid key as (override text, SI number or None); the override text is
+    None for ``"@default"`` (the key is not set at that point)."""
     if isinstance(raw, list):
         if not raw:
             raise UserError("an empty list of values", file=where, key=f"grid.{key}", value=raw,
@@ -167,7 +173,7 @@ def _values(raw, where: str, key: str) -> list:
             if isinstance(v, (dict, list)):
                 raise UserError("a list of plain values is expected", file=where,
                                 key=f"grid.{key}", value=v, allowed="numbers, strings, booleans")
-            out.append((override_text(v), to_si_number(v)))
+            out.append((None, None) if v == DEFAULT else (override_text(v), to_si_number(v)))
         return out
     if isinstance(raw, dict):
         allowed = {"start", "stop", "num", "step", "spacing"}
@@ -282,6 +288,12 @@ def load_sweep(path: str | Path, extra_set: list[str] | None = None) -> SweepSpe
                                     file=src, key=f"grid.zip[{gi}]", value=g)
                 cols = {}
                 for k, v in g.items():
+                    if k == "case":           # a label column of the zipped rows, not a key
+                        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                            raise UserError("case labels are a list of strings", file=src,
+                                            key="grid.zip.case", value=v)
+                        cols[k] = [(override_text(x), None) for x in v]
+                        continue
                     _check_key(k, src, "grid.zip")
                     if not isinstance(v, list):
                         raise UserError("a zipped key takes a list", file=src,
