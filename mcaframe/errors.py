@@ -33,3 +33,9 @@ class UserError(Exception):
 
 class UnstableTimeStep(UserError):
     """An explicit time step above the stability limit."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C or SIGTERM before it could compute anything (during the kernel
+    compile).  The CLI prints its one line and exits with code 130, without a traceback.  (A
+    KeyboardInterrupt, so that callers that catch Ctrl-C keep doing so.)"""

@@ -53,6 +53,12 @@ RUN_KEYS = {
                                         default=2, lo=1, hi=50),
     "output_every": Parameter("output_every", "1", integer=True, doc="steps between load-curve rows", default=0, lo=0),
     "threads": Parameter("threads", "1", integer=True, doc="Numba threads (0 = all cores)", default=0, lo=0),
+    # limits checked before anything is allocated (runner.check_size / check_steps)
+    "max_memory": Parameter("max_memory", "B", "refuse a scene whose memory estimate exceeds this "
+                            "(default: the free memory)", lo=0.0, lo_open=True),
+    "max_element_steps": Parameter("max_element_steps", "1", "refuse a run longer than this many "
+                                   "element-steps (elements x steps; 1e12 is about 17 h at "
+                                   "1.6e7 element-steps/s)", default=1e12, lo=0.0, lo_open=True),
 }
 # precision: storage of the element and pair state (arithmetic inside the kernel is float64)
 RUN_FLAGS = {"parallel": (True, False), "plane": ("strain", "stress"),
@@ -64,6 +70,16 @@ class Recipe:
     data: dict
     source: str = "<recipe>"
     overrides: list[str] = field(default_factory=list)
+
+    def where(self, key: str) -> str:
+        """The source of the value of a dotted key: ``--set`` when an override set it (or a
+        table above it), else the recipe file."""
+        for ov in self.overrides or []:
+            path = ov.split("=", 1)[0].strip()
+            k = ".".join(x.strip() for x in path.split(".") if x.strip())
+            if k and (key == k or key.startswith(k + ".")):
+                return "--set"
+        return self.source
 
     def section(self, name: str) -> dict:
         v = self.data.get(name, {})
@@ -84,9 +100,10 @@ class Recipe:
                 return None
             return int(p.default) if p.integer else float(p.default)
         raw = tab[p.name]
-        v = to_si(raw, p.unit, source=self.source, key=key)
+        src = self.where(key)
+        v = to_si(raw, p.unit, source=src, key=key)
         if not p.in_range(v):
-            raise UserError("value out of range", file=self.source, key=key, value=raw,
+            raise UserError("value out of range", file=src, key=key, value=raw,
                             allowed=p.allowed())
         return int(v) if p.integer else v
 
@@ -115,7 +132,8 @@ class Recipe:
             v = tab.get(name, defaults[name])
             # (type check: 1 == True in Python, and TOML spells booleans true / false)
             if not any(type(v) is type(a) and v == a for a in allowed):
-                raise UserError("value not allowed", file=self.source, key=f"run.{name}", value=v,
+                raise UserError("value not allowed", file=self.where(f"run.{name}"),
+                                key=f"run.{name}", value=v,
                                 allowed=", ".join(str(a).lower() if isinstance(a, bool) else repr(a)
                                                   for a in allowed))
             out[name] = v
