@@ -26,13 +26,18 @@ def _cmd_run(args) -> int:
         raise UserError("--set needs a recipe (a resumed run continues the checkpoint's recipe)",
                         file="--set", value=args.set[0])
     summary = run_recipe(recipe, args.out, progress=not args.no_progress, quiet=args.quiet,
-                         resume=args.resume)
+                         resume=args.resume, force=args.force)
     if args.json:                      # the whole summary; otherwise it goes only to its file
         print(json.dumps(summary, indent=2, default=str))
     elif not args.quiet:
         from .progress import summary_table
         print(summary_table(summary, os.path.join(args.out, "summary.json")))
-    return 0 if summary.get("status") == "completed" else 130
+    # exit codes: completed 0, interrupted 130, diverged 3 (runner.STATUS_EXIT)
+    from .runner import STATUS_EXIT
+    if summary.get("status") == "diverged":
+        print(f"error: the run diverged: {summary.get('diverged', {}).get('reason')}; partial "
+              f"results in {args.out}", file=sys.stderr)
+    return STATUS_EXIT.get(summary.get("status"), 1)
 
 
 def _cmd_threshold(args) -> int:
@@ -116,6 +121,8 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a recipe value by its dotted path (repeatable)")
+    r.add_argument("--force", action="store_true",
+                   help="replace files in --out that no mcaframe run there created")
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bar or progress lines (the other messages stay)")
     r.add_argument("-q", "--quiet", action="store_true",
@@ -165,6 +172,10 @@ def main(argv=None) -> int:
     except FloatingPointError as e:
         print(f"error: the simulation became unstable: {e}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt as e:
+        # Ctrl-C or SIGTERM before a run could stop at a row (e.g. during the kernel compile)
+        print(f"interrupted: {e}" if str(e) and " " in str(e) else "interrupted", file=sys.stderr)
+        return 130
     except ModuleNotFoundError as e:
         from .extras import missing_extra_message
         msg = missing_extra_message(e.name or "")
