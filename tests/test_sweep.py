@@ -267,3 +267,58 @@ set = ["scene.sliding_distance=\\"0.12 mm\\"", "scene.wear_every=1"]
             s["energy"]["balance_residual"] / s["energy"]["external_work"])
     again = run_sweep(spec, tmp_path / "out", client=client, progress=False)
     assert again.runs_executed == 0 and again.runs_reused == 2
+
+
+def test_default_marker_and_case_labels(tmp_path):
+    spec = load_sweep(_write(tmp_path, '''
+[sweep]
+recipe = "RECIPE"
+[[grid.zip]]
+case = ["base", "slow"]
+"scene.velocity" = ["@default", "5 m/s"]
+'''))
+    from mcaframe.recipe import load_recipe
+    from mcaframe.sweep.engine import _Engine
+    pts = spec.points()
+    assert [p["case"][0] for p in pts] == ['"base"', '"slow"']
+    ov = [_Engine.overrides(type("E", (), {"spec": spec, "points": pts,
+                                            "parallel_given": False})(), i, None)
+          for i in range(2)]
+    # the marker sets nothing; the label is not a recipe key
+    assert not any(o.startswith("scene.velocity") for o in ov[0])
+    assert 'scene.velocity="5 m/s"' in ov[1]
+    assert not any(o.startswith("case") for o in ov[0] + ov[1])
+    base = load_recipe(spec.recipe).section("scene")["velocity"]
+    assert load_recipe(spec.recipe, ov[0]).section("scene")["velocity"] == base
+
+
+def test_logistic_fit_recovers_a_known_sigmoid():
+    import numpy as np
+    from mcaframe.sweep.figures import fit_logistic, logistic
+    x = np.logspace(-3, -0.7, 9)
+    true = (0.75, 0.2, -1.7, 0.2)
+    y = logistic(np.log10(x), *true) + 0.01 * np.array([1, -1, 0, 1, -1, 1, 0, -1, 1])
+    f = fit_logistic(x, y, np.full(9, 0.02))
+    assert f["fitted"]
+    for name, v in zip(("plateau_low_x", "plateau_high_x", "midpoint_log10_x", "width_log10_x"),
+                       true):
+        assert abs(f[name] - v) < max(4 * f[name + "_stderr"], 0.03), (name, f)
+    assert not fit_logistic(x[:4], y[:4], np.full(4, 0.02))["fitted"]
+
+
+def test_figure_with_series_arrows_and_fit(tmp_path, client):
+    p = _write(tmp_path, SYN.replace("MUS", "[0.0, 0.1, 0.25]").replace("TOL", "50")
+               .replace("SECTIONS", "1") + '''
+[plot]
+file = "fig.png"
+x = "laws.friction.coefficient"
+x_log = false
+y_divide = 920e6
+series = "laws.friction.coefficient"
+[[plot.paper]]
+label = "a band"
+x = [0.0, 0.1]
+y = [0.3, 0.5]
+''')
+    res = run_sweep(load_sweep(p), tmp_path / "out", client=client, progress=False)
+    assert res.figure and Path(res.figure).stat().st_size > 10000
