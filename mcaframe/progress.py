@@ -189,15 +189,24 @@ def setup_logging(verbose: int = 0, quiet: bool = False) -> None:
     level = logging.WARNING if quiet else (logging.DEBUG if verbose else logging.INFO)
     logger = logging.getLogger("mcaframe")
     logger.setLevel(level)
-    ours = [h for h in logger.handlers if getattr(h, "_mcaframe", False)]
-    if ours:
-        ours[0].setStream(sys.stderr)      # the stderr of this call (tests swap it)
-    else:
-        h = logging.StreamHandler(sys.stderr)
+    if not any(isinstance(h, _StderrHandler) for h in logger.handlers):
+        h = _StderrHandler()
         h.setFormatter(logging.Formatter("%(message)s"))
-        h._mcaframe = True
         logger.addHandler(h)
         logger.propagate = False
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is at the time of the message (tests and notebooks
+    swap it)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
 
 
 def _say(text: str, stream) -> None:
