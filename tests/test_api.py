@@ -116,3 +116,32 @@ def test_api_load_errors_name_the_key():
         mcaframe.load(RECIPE, overrides={"material.poisson_ratio": 0.7})
     with pytest.raises(UserError, match="unknown section"):
         mcaframe.load({"scen": {}})
+
+
+NOTEBOOK = ROOT / "examples" / "quickstart.ipynb"
+
+
+@pytest.mark.slow
+def test_quickstart_notebook_runs(tmp_path):
+    """examples/quickstart.ipynb, its code cells run in order as one script (IPython magics
+    dropped), from the examples folder, with a non-interactive backend.  About 30 s: a full
+    pass of the coarse scene."""
+    import subprocess
+    import sys
+
+    nb = json.loads(NOTEBOOK.read_text())
+    assert nb["nbformat"] == 4
+    code = []
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            src = "".join(cell["source"])
+            code.append("\n".join(ln for ln in src.splitlines() if not ln.lstrip().startswith("%")))
+    script = tmp_path / "quickstart.py"
+    script.write_text("\n\n".join(code) + "\nprint('NOTEBOOK-DONE', sim.done, len(sim.load_curve))\n")
+    env = {**__import__("os").environ, "MPLBACKEND": "Agg"}
+    r = subprocess.run([sys.executable, str(script)], cwd=NOTEBOOK.parent, env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    last = r.stdout.strip().splitlines()[-1].split()
+    assert last[0] == "NOTEBOOK-DONE" and last[1] == "True" and int(last[2]) > 100
+    assert "regime" in r.stdout
