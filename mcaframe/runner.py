@@ -696,7 +696,7 @@ class OutputFolder:
         # temporary files of an earlier run that was killed while writing (the checkpoint's
         # '.NAME.*.tmp', the summary's 'summary.json.tmp'); nothing else reads them
         try:
-            ck = recipe.section("outputs").get("checkpoint")
+            ck = recipe.section("outputs").get("checkpoint") if recipe is not None else None
         except UserError:
             ck = None
         pats = [(self.path, "summary.json.tmp")]
@@ -832,10 +832,11 @@ def _output_names(recipe: Recipe) -> dict[str, str]:
 
 
 # --- size and length checks before anything is allocated -------------------------------------
-# peak bytes per element of a run (state arrays, pair table, neighbour lists, kernel scratch),
-# measured with tracemalloc on the small asperity scene (tests/test_run_safety.py checks the
-# estimate against a measurement); the estimate doubles it for the allocator and temporaries
-BYTES_PER_ELEMENT = 4000
+# peak bytes per element of a run (state arrays, pair table, neighbour lists, build
+# temporaries): 4661 measured with tracemalloc over the build, the compile call and 50 steps of
+# the asperity scene at d = 10 um (18270 elements; 731 of them are the state arrays); the
+# estimate doubles it for the allocator and what tracemalloc does not see
+BYTES_PER_ELEMENT = 4700
 # the rate the length check converts element-steps to a duration with (the main job's warm rate)
 RATE_ELEMENT_STEPS = 1.6e7
 
@@ -852,10 +853,11 @@ def _free_memory() -> float | None:
 
 
 def estimate_elements(recipe: Recipe) -> int | None:
-    """The element count of a recipe's scene, estimated from two builds at 16 and 32 times its
-    element size (scenes sized by a count, like the tension specimen, give the same count; those
-    sized by a geometry grow as d^-2), without allocating the scene itself.  None where the
-    coarse builds are not possible."""
+    """The element count of a recipe's scene, estimated from builds at coarser element sizes
+    (2^m d, m = 6 down to 1; the finest two neighbouring sizes that build): scenes sized by a
+    count, like
+    the tension specimen, give the same count at every size, those sized by a geometry grow as
+    d^-2.  Nothing of the real size is allocated.  None where no two coarse builds succeed."""
     from .scenes import ELEMENT_SIZE
     stype = recipe.section("scene").get("type")
     cls = _scenes().get(stype)
@@ -865,19 +867,26 @@ def estimate_elements(recipe: Recipe) -> int | None:
         d = recipe.quantity("scene", ELEMENT_SIZE)
         material = recipe.material()
         model = build_model(recipe.section("laws"), material, source=recipe.source)
-        ns = []
-        for k in (32.0, 16.0):
-            data = copy.deepcopy(recipe.data)
-            data["scene"]["element_size"] = d * k
-            sc = cls(Recipe(data, recipe.source), material, model)
-            ns.append(len(sc.build().x))
     except Exception:
         return None
-    n32, n16 = ns
-    if n32 <= 0 or n16 <= 0:
+    got: dict[int, int] = {}
+    for k in (64, 32, 16, 8, 4, 2):
+        data = copy.deepcopy(recipe.data)
+        data["scene"]["element_size"] = d * k
+        try:
+            n = len(cls(Recipe(data, recipe.source), material, model).build().x)
+        except Exception:
+            continue
+        if n > 0:
+            got[k] = n
+        if n > 50000:           # fine enough (and the finer builds would cost)
+            break
+    pairs = [k for k in got if 2 * k in got]
+    if not pairs:
         return None
-    expo = min(max(math.log2(n16 / n32), 0.0), 2.0)
-    return int(math.ceil(n16 * 16.0 ** expo))
+    k = min(pairs)              # the finest pair: the coarse builds resolve the geometry worst
+    expo = min(max(math.log2(got[k] / got[2 * k]), 0.0), 2.0)
+    return int(math.ceil(got[k] * float(k) ** expo))
 
 
 def check_size(recipe: Recipe) -> dict | None:
@@ -1067,6 +1076,10 @@ class Cadence:
         self.break_min = bm
         self.last_break = -10 ** 12
         self.nrow = 0
+        ce = tab.get("checkpoint_every")
+        if ce is not None and (isinstance(ce, bool) or not isinstance(ce, int) or ce < 1):
+            raise UserError("must be a whole number of steps >= 1", file=src,
+                            key="outputs.checkpoint_every", value=ce, allowed="an integer >= 1")
         ck = tab.get("checkpoint")
         self.checkpoint_path = None
         self.checkpoint_rel = None
@@ -1077,10 +1090,6 @@ class Cadence:
                                 allowed="a path relative to --out, e.g. 'checkpoint.h5'")
             self.checkpoint_path = out / ck
             self.checkpoint_rel = ck
-            ce = tab.get("checkpoint_every")
-            if ce is not None and (isinstance(ce, bool) or not isinstance(ce, int) or ce < 1):
-                raise UserError("must be a whole number of steps >= 1", file=src,
-                                key="outputs.checkpoint_every", value=ce, allowed="an integer >= 1")
             steps = ce or max(self.row, nsteps // 10)
             self.ck_row = max(1, int(round(steps / self.row)))
 
