@@ -3,7 +3,8 @@
 * :func:`plot_structure` -- elements as filled circles, grey level = plastic strain intensity
   (white = 0, black = ``vmax``), seed Fig. 2a/3a;
 * :func:`plot_bonds` -- element centres as dots, bonded pairs as segments, seed Fig. 2b/3b;
-* :func:`plot_evolution` -- rows (plastic strain, bonds) x columns (frames).
+* :func:`plot_evolution` -- rows (plastic strain, bonds) x columns (frames), all panels at one
+  scale, broken bonds in red.
 
 Figures are built with :class:`matplotlib.figure.Figure` and the Agg canvas directly, so importing
 this module neither selects nor changes the pyplot backend, and no pyplot state is kept.
@@ -30,6 +31,8 @@ _PANEL_W_IN = 6.0         # width of one panel [inch]
 _DPI = 150
 _OUTLINE = "0.55"         # thin grey rim, so unstrained (white) elements stay visible
 _OUTLINE_LW = 0.15        # [pt]
+_INTACT = "0.6"           # intact bonds in the evolution figure: thin, mid grey
+_BROKEN = "#d62728"       # bonds broken since the first frame: red
 
 
 # ---------------------------------------------------------------------------------------------
@@ -80,8 +83,8 @@ def _limits(x, radius, box):
     return (lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1])
 
 
-def _setup_axes(ax, x, radius, box, title):
-    xl, yl = _limits(x, radius, box)
+def _setup_axes(ax, x, radius, box, title, limits=None):
+    xl, yl = _limits(x, radius, box) if limits is None else limits
     ax.set_xlim(*xl)
     ax.set_ylim(*yl)
     ax.set_aspect("equal")
@@ -98,7 +101,7 @@ def _aspect(x, radius, box) -> float:
 # ---------------------------------------------------------------------------------------------
 # Drawing onto axes
 # ---------------------------------------------------------------------------------------------
-def _draw_structure(ax, x, radius, eps_p, box, title, vmax, outline=True):
+def _draw_structure(ax, x, radius, eps_p, box, title, vmax, outline=True, limits=None):
     x = np.asarray(x, dtype=np.float64)
     eps = np.asarray(eps_p, dtype=np.float64)
     dia = 2.0 * np.broadcast_to(np.asarray(radius, dtype=np.float64), (x.shape[0],))
@@ -113,17 +116,48 @@ def _draw_structure(ax, x, radius, eps_p, box, title, vmax, outline=True):
                              linewidths=_OUTLINE_LW if outline else 0.0)
     coll.set_array(eps)
     ax.add_collection(coll)
-    _setup_axes(ax, x, radius, box, title)
+    _setup_axes(ax, x, radius, box, title, limits)
     return coll
 
 
-def _draw_bonds(ax, x, radius, pi, pj, state, box, title):
+def _draw_bonds(ax, x, radius, pi, pj, state, box, title, broken=None, limits=None):
+    """The bond network.  With ``broken`` ((B, 2) element pairs whose bond broke since the
+    first frame), the intact network is drawn thin and grey and the broken bonds thick and red,
+    each with a red dot at its middle, so that single broken bonds show on a fine mesh."""
     x = np.asarray(x, dtype=np.float64)
     seg = bond_segments(x, pi, pj, state, box)
-    ax.add_collection(LineCollection(seg, colors="k", linewidths=0.4, antialiased=True))
-    ax.plot(x[:, 0], x[:, 1], linestyle="none", marker="o", markersize=0.8, color="k",
-            markeredgewidth=0.0)
-    _setup_axes(ax, x, radius, box, title)
+    if broken is None:
+        ax.add_collection(LineCollection(seg, colors="k", linewidths=0.4, antialiased=True))
+        ax.plot(x[:, 0], x[:, 1], linestyle="none", marker="o", markersize=0.8, color="k",
+                markeredgewidth=0.0)
+    else:
+        ax.add_collection(LineCollection(seg, colors=_INTACT, linewidths=0.25, antialiased=True))
+        ax.plot(x[:, 0], x[:, 1], linestyle="none", marker="o", markersize=0.6, color="0.35",
+                markeredgewidth=0.0)
+        b = np.asarray(broken, dtype=np.int64).reshape(-1, 2)
+        if len(b):
+            bs = bond_segments(x, b[:, 0], b[:, 1], np.full(len(b), BONDED), box)
+            ax.add_collection(LineCollection(bs, colors=_BROKEN, linewidths=1.2, zorder=3))
+            mid = 0.5 * (bs[:, 0] + bs[:, 1])
+            ax.plot(mid[:, 0], mid[:, 1], linestyle="none", marker="o", markersize=2.5,
+                    color=_BROKEN, markeredgewidth=0.0, zorder=4)
+        if title is None:
+            title = f"{len(b)} bond{'s' if len(b) != 1 else ''} broken since the first frame (red)"
+    _setup_axes(ax, x, radius, box, title, limits)
+
+
+def _bond_keys(pi, pj, state) -> set:
+    m = np.asarray(state) == BONDED
+    a, b = np.asarray(pi)[m].astype(np.int64), np.asarray(pj)[m].astype(np.int64)
+    return set(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()))
+
+
+def _shared_limits(frames):
+    """One pair of axis limits covering every frame (so all panels are at one scale)."""
+    lims = [_limits(np.asarray(f["x"], dtype=np.float64), f["radius"], f.get("box")) for f in frames]
+    xl = (min(l[0][0] for l in lims), max(l[0][1] for l in lims))
+    yl = (min(l[1][0] for l in lims), max(l[1][1] for l in lims))
+    return xl, yl
 
 
 def _save(fig, path, tight=False):
@@ -186,32 +220,53 @@ def plot_evolution(frames: Sequence[dict], path, labels: Sequence[str] | None = 
 
     Each frame is a dict with keys x, radius, eps_p, pi, pj, state, box (box may be None).
     The grey scale is shared by all frames (``vmax`` = the largest eps_p of all frames unless
-    given), so darker means more plastic strain across the whole row.  ``labels`` title the
-    columns.  Writes a PNG to ``path`` and returns ``path``.
+    given), so darker means more plastic strain across the whole row, and so are the axis
+    limits, so that all panels are at one scale.  The bond row shows the intact network thin and
+    grey and the bonds broken since the first frame in red.  ``labels`` title the columns.
+    Writes a PNG to ``path`` and returns ``path``.
     """
+    if not frames:
+        raise ValueError("plot_evolution needs at least one frame")
+    if labels is not None and len(labels) != len(frames):
+        raise ValueError(f"{len(labels)} labels for {len(frames)} frames")
+    fig = evolution_figure(frames, labels, vmax)
+    _save(fig, path)
+    return path
+
+
+def evolution_figure(frames: Sequence[dict], labels: Sequence[str] | None = None, vmax=None) -> Figure:
+    """The :func:`plot_evolution` figure (a :class:`~matplotlib.figure.Figure`, not saved).
+
+    All panels share one pair of axis limits, the union over the frames, so they are at one
+    scale.  The bond row draws the intact network thin and grey and, from the second frame on,
+    the bonds broken since the first frame in red (pairs matched by their element indices)."""
     if not frames:
         raise ValueError("plot_evolution needs at least one frame")
     if labels is not None and len(labels) != len(frames):
         raise ValueError(f"{len(labels)} labels for {len(frames)} frames")
     if vmax is None:
         vmax = max((float(np.max(f["eps_p"])) if np.size(f["eps_p"]) else 0.0) for f in frames)
-    asp = max(_aspect(f["x"], f["radius"], f.get("box")) for f in frames)
+    limits = _shared_limits(frames)
+    asp = max(0.05, min(20.0, (limits[1][1] - limits[1][0]) / (limits[0][1] - limits[0][0])))
     nc = len(frames)
     w = 4.0
     fig = Figure(figsize=(w * nc + 0.8, 2 * w * asp + 0.8))
     coll = None
+    first = _bond_keys(frames[0]["pi"], frames[0]["pj"], frames[0]["state"])
     for c, f in enumerate(frames):
         box = f.get("box")
         title = labels[c] if labels is not None else None
         ax = fig.add_subplot(2, nc, c + 1)
-        coll = _draw_structure(ax, f["x"], f["radius"], f["eps_p"], box, title, vmax)
+        coll = _draw_structure(ax, f["x"], f["radius"], f["eps_p"], box, title, vmax, limits=limits)
         ax = fig.add_subplot(2, nc, nc + c + 1)
-        _draw_bonds(ax, f["x"], f["radius"], f["pi"], f["pj"], f["state"], box, None)
+        broken = sorted(first - _bond_keys(f["pi"], f["pj"], f["state"]))
+        _draw_bonds(ax, f["x"], f["radius"], f["pi"], f["pj"], f["state"], box, None,
+                    broken=np.array(broken, dtype=np.int64).reshape(-1, 2), limits=limits)
     fig.subplots_adjust(left=0.02, right=0.9, bottom=0.02, top=0.94, wspace=0.05, hspace=0.08)
     cax = fig.add_axes([0.92, 0.55, 0.015, 0.35])
     fig.colorbar(coll, cax=cax, label="plastic strain intensity")
-    _save(fig, path)
-    return path
+    FigureCanvasAgg(fig)
+    return fig
 
 
 # ---------------------------------------------------------------------------------------------

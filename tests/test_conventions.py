@@ -149,3 +149,51 @@ def test_run_leaves_the_matplotlib_backend_alone(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == ["svg", "False"]
     assert (tmp_path / "t" / "load_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --------------------------------------------------------------------------------------------
+# pictures
+# --------------------------------------------------------------------------------------------
+def _lattice(nx, ny, d=25e-6):
+    import numpy as np
+
+    k, i = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
+    x = np.stack([i * d + (k % 2) * d / 2, k * d * np.sqrt(3) / 2], -1).reshape(-1, 2)
+    dx = x[None, :, :] - x[:, None, :]
+    a, b = np.nonzero(np.triu(np.abs(np.linalg.norm(dx, axis=-1) - d) < 1e-6 * d, 1))
+    return x, a.astype(np.int32), b.astype(np.int32)
+
+
+def test_structure_panels_share_one_scale_and_show_broken_bonds(tmp_path):
+    import numpy as np
+    from matplotlib.image import imread
+
+    from mcaframe.plots import evolution_figure, plot_evolution
+    from mcaframe.snapshot import BONDED, UNBONDED
+
+    d = 25e-6
+    x, a, b = _lattice(24, 10, d)
+    frames = []
+    for k in range(3):
+        st = np.full(a.size, BONDED, np.int8)
+        st[: 3 * k] = UNBONDED                      # 0, 3, 6 bonds broken
+        xk = x.copy()
+        xk[x[:, 1] > 4 * d, 0] += 10 * k * d        # the upper half slides away: wider extent
+        frames.append(dict(x=xk, radius=d / 2, eps_p=np.zeros(len(x)), pi=a, pj=b, state=st,
+                           box=None))
+    fig = evolution_figure(frames, ["start", "mid", "end"])
+    lims = {(ax.get_xlim(), ax.get_ylim()) for ax in fig.axes[:-1]}     # the colour bar aside
+    assert len(lims) == 1                            # every panel at one scale
+    (x0, x1), (y0, y1) = lims.pop()
+    assert x0 <= x[:, 0].min() and x1 >= x[:, 0].max() + 20 * d   # covering the last frame
+    titles = [ax.get_title() for ax in fig.axes[1:6:2]]     # structure, bonds, structure, ...
+    assert [t.split()[0] for t in titles] == ["0", "3", "6"]
+
+    p = tmp_path / "evo.png"
+    plot_evolution(frames, p, ["start", "mid", "end"])
+    img = imread(p)[..., :3]
+    red = (img[..., 0] > 0.6) & (img[..., 1] < 0.35) & (img[..., 2] < 0.35)
+    h, w = red.shape
+    bottom = red[h // 2 + 20:, :]                    # the bond row, below its titles
+    thirds = [bottom[:, int(w * c / 3.3): int(w * (c + 1) / 3.3)].sum() for c in range(3)]
+    assert thirds[0] == 0 and thirds[1] > 0 and thirds[2] > thirds[1]
