@@ -194,6 +194,9 @@ def make_figure(spec, res, out: Path) -> str | None:
                 ax.plot(xx, logistic(np.log10(xx), f["plateau_low_x"], f["plateau_high_x"],
                                      f["midpoint_log10_x"], f["width_log10_x"]), "-", color=col,
                         lw=1)
+    if any(st in ("open_below", "open_above") for pts in series.values() for *_, st in pts):
+        lo_, hi_ = ax.get_ylim()
+        ax.set_ylim(min(lo_, -0.15), max(hi_, 1.1))     # room for the arrows
     if pl.get("x_log", span > 20):
         ax.set_xscale("log")
     ax.set_xlabel(pl.get("x_label", xkey))
