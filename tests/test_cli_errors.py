@@ -151,7 +151,8 @@ def test_bad_value_through_set_names_the_key(tmp_path):
     recipe.write_text(BASE)
     p = run_cli([str(recipe), "--out", str(tmp_path / "out"), "--set",
                  "material.poisson_ratio=0.7"], cwd=tmp_path)
-    check_error(p, [str(recipe), "'material.poisson_ratio'", "0.7"])
+    # (issue 18: a value given by --set names --set, not the recipe file)
+    check_error(p, ["--set", "'material.poisson_ratio'", "0.7"])
 
 
 def test_out_is_a_file(tmp_path):
