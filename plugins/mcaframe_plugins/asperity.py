@@ -100,10 +100,24 @@ class AsperityContact(Scene):
                   default=50e-6, lo=0.0),
         Parameter("sliding_distance", "m", "sliding distance (default: one full pass)", lo=0.0, lo_open=True),
         Parameter("wear_every", "1", integer=True, doc="output rows between wear analyses", default=5, lo=1),
+        Parameter("scale", "1", "multiplies every length of the scene (element size, thickness, "
+                  "height, widths, substrate, overlap, clearance, sliding distance) and the ramp "
+                  "time: at a fixed V the run is the same one in scaled units, except for the "
+                  "laws' own lengths (the Dugdale range delta): the route to L/delta at fixed "
+                  "delta", default=1.0, lo=0.0, lo_open=True),
     )
+    # the keys that `scale` multiplies (lengths, and the ramp time: time scales with length at
+    # a fixed velocity)
+    SCALED = ("element_size", "thickness", "height", "top_width", "substrate", "overlap",
+              "clearance", "sliding_distance", "ramp_time")
 
     def __init__(self, recipe, material, model=None):
         super().__init__(recipe, material, model)
+        s = float(self.p.get("scale") or 1.0)
+        if s != 1.0:
+            for k in self.SCALED:
+                if self.p.get(k) is not None:
+                    self.p[k] = self.p[k] * s
         self.analysis = self._read_analysis()
 
     def _read_analysis(self) -> dict:
