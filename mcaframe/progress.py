@@ -34,6 +34,13 @@ def _is_tty(stream) -> bool:
         return False
 
 
+def _width(stream) -> int:
+    try:
+        return os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        return 0
+
+
 def _eta_text(seconds: float) -> str:
     if not math.isfinite(seconds):
         return "--:--"
@@ -56,7 +63,8 @@ class Progress:
         self.last = -1e9
         self.stops_early = stops_early
         self.stream = stream if stream is not None else sys.stderr
-        self.tty = _is_tty(self.stream) if tty is None else tty
+        # a bar needs a terminal with a width (a pty without a size gets the plain lines)
+        self.tty = (_is_tty(self.stream) and _width(self.stream) > 0) if tty is None else tty
         self._bar = None
 
     def _rate_eta(self, done, total, elapsed):
@@ -85,7 +93,7 @@ class Progress:
 
         if self._bar is None:
             self._bar = tqdm(total=total, initial=0, unit="step", file=self.stream, leave=True,
-                             dynamic_ncols=True, mininterval=0.5, smoothing=0.1,
+                             mininterval=0.5, smoothing=0.1, dynamic_ncols=True,
                              desc="  stepping" + (" (ETA: at most)" if self.stops_early else ""))
         rate, _ = self._rate_eta(done, total, elapsed)
         self._bar.update(done - self._bar.n)

@@ -82,6 +82,37 @@ def test_tty_progress_is_one_updating_bar():
     assert "1000/1000" in out
 
 
+def test_run_on_a_terminal_draws_one_bar(tmp_path):
+    # stderr on a pseudo-terminal 120 columns wide, as in an interactive shell
+    import fcntl
+    import pty
+    import struct
+    import termios
+
+    m, s = pty.openpty()
+    fcntl.ioctl(s, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))
+    p = subprocess.Popen([sys.executable, "-m", "mcaframe", "run", TENSION, "--out",
+                          str(tmp_path / "t"), *SHORT], stdout=subprocess.PIPE, stderr=s, cwd=ROOT)
+    os.close(s)
+    buf = b""
+    while True:
+        try:
+            d = os.read(m, 65536)
+        except OSError:
+            break
+        if not d:
+            break
+        buf += d
+    p.communicate(timeout=300)
+    os.close(m)
+    assert p.returncode == 0
+    err = buf.decode("utf-8", "replace")
+    bar = [ln for ln in err.split("\n") if "stepping" in ln]
+    assert len(bar) == 1                     # one line, redrawn with carriage returns
+    assert bar[0].count("\r") >= 2 and "4039/4039" in bar[0]
+    assert "element-steps/s  ETA" not in err      # not the plain lines
+
+
 def test_core_install_without_rerun_gives_one_error(tmp_path):
     # the core install lacks rerun-sdk and pyarrow: make them unimportable
     code = textwrap.dedent(f"""
