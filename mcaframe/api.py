@@ -83,6 +83,25 @@ class Simulation:
         self.rows: list[dict] = []
         self.compile_time_s: float | None = None
         self._finished = False            # the scene ended its job early (specimen separated)
+        self._resumed = False             # continued from a checkpoint: no row at the start
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path) -> "Simulation":
+        """Continue the run saved in a checkpoint (``outputs.checkpoint`` of ``mcaframe run``, or
+        :meth:`checkpoint`): its recipe, state, scene state and, when stored, load curve."""
+        from .recorders.checkpoint import read_checkpoint
+        groups, meta = read_checkpoint(path)
+        if "recipe" not in meta:
+            raise UserError("checkpoint holds no recipe", file=str(path),
+                            allowed="a checkpoint written by 'mcaframe run' or Simulation.checkpoint")
+        sim = cls(Recipe(meta["recipe"], source=f"{path} (recipe)"))
+        sim.integrator.load_state(groups, meta["integrator"], source=str(path))
+        sim.scene.load_state(meta.get("scene", {}), sim.integrator)
+        from . import runner
+        read_rows = getattr(runner, "_rows_from_groups", None)
+        sim.rows = list((read_rows(groups) if read_rows else None) or [])
+        sim._resumed = True
+        return sim
 
     # --- running -------------------------------------------------------------------------------
     @property
@@ -142,7 +161,7 @@ class Simulation:
         if n < 0:
             raise UserError("steps must be >= 0", key="steps", value=steps)
         self.compile()
-        if not self.rows:
+        if not self.rows and not self._resumed:
             self._observe(integ)          # the row at step 0, before any step (as mcaframe run)
         if n == 0 or self.done:
             return self
@@ -216,10 +235,13 @@ class Simulation:
         """Write the complete state (HDF5, atomic) to ``path``; ``mcaframe run --resume path
         --out DIR`` continues it.  Take it at a load-curve row (after :meth:`run` returns) to
         continue bit for bit."""
+        import inspect
+
         from .runner import write_run_checkpoint
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_run_checkpoint(path, self.recipe, self.scene, self.integrator)
+        kw = {"rows": self.rows} if "rows" in inspect.signature(write_run_checkpoint).parameters else {}
+        write_run_checkpoint(path, self.recipe, self.scene, self.integrator, **kw)
         return path
 
     def __repr__(self) -> str:
@@ -232,7 +254,13 @@ def load(recipe: str | Path | Mapping | Recipe, overrides: Mapping[str, Any] | N
     dicts) or a :class:`~mcaframe.recipe.Recipe`.  ``overrides`` maps dotted paths to values,
     like ``--set``: ``{"run.parallel": False, "laws.adhesion.stress": "874 MPa"}``.  Input
     mistakes raise :class:`mcaframe.errors.UserError` naming the key, the value and what is
-    allowed.  Nothing is compiled or run yet."""
+    allowed.  Nothing is compiled or run yet.  A checkpoint file (``.h5``) is continued
+    (:meth:`Simulation.from_checkpoint`; no overrides)."""
+    if isinstance(recipe, (str, Path)) and Path(recipe).suffix in (".h5", ".hdf5"):
+        if overrides:
+            raise UserError("a checkpoint continues its own recipe: no overrides", file=str(recipe),
+                            value=dict(overrides))
+        return Simulation.from_checkpoint(recipe)
     return Simulation(_recipe(recipe, overrides))
 
 

@@ -103,7 +103,12 @@ def test_api_from_dict_and_checkpoint(recorded, tmp_path):
     groups, meta = read_checkpoint(ck)
     assert meta["integrator"]["step"] == 800
     np.testing.assert_array_equal(groups["elements"]["x"], sim.state.elements["x"][:, 0])
-    # the checkpoint continues to the recorded end through the command line's resume path
+    # the checkpoint, continued from Python, ends in the recorded final state
+    sim2 = mcaframe.load(ck)
+    assert sim2.step == 800
+    sim2.run()
+    _assert_state_equals_frame(sim2.state, recorded["final"])
+    # and through the command line's resume path
     out = tmp_path / "resumed"
     summary = run_recipe(None, out, progress=False, quiet=True, resume=ck)
     assert summary["run"]["steps"] == recorded["final"]["step"]
