@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import Rectangle, SQRT3
 from mcaframe import layout as L
@@ -71,6 +72,40 @@ class Tension(Scene):
         Parameter("fit_max_strain", "1", "largest strain used for the elastic fit (default: all, or "
                   "0.8 of the yield strain with plasticity)", lo=0.0, lo_open=True),
     )
+
+    def __init__(self, recipe, material, model=None):
+        super().__init__(recipe, material, model)
+        tab = recipe.section("analysis")
+        if tab:
+            k = sorted(tab)[0]
+            raise UserError("the tension scene has no [analysis] keys", file=recipe.source,
+                            key=f"analysis.{k}", value=tab[k],
+                            allowed="no [analysis] section (its keys belong to the asperity_contact scene)")
+        self._check_strength_above_yield()
+
+    def _check_strength_above_yield(self):
+        """Refuse sigma_b < sigma_y up front: the bonds would break before the material yields,
+        and no yield stress, hardening or strength could be read from the diagram."""
+        m = self.model
+        if m is None or m.law("plasticity") is None or m.law("fracture") is None:
+            return
+        try:
+            sy = m.param("plasticity", "yield_stress")
+            sb = m.param("fracture", "tensile_strength")
+        except KeyError:
+            return
+        if sb < sy:
+            frac = self.recipe.section("laws").get("fracture", {})
+            if isinstance(frac, dict) and "tensile_strength" in frac:
+                key, raw = "laws.fracture.tensile_strength", frac["tensile_strength"]
+            else:
+                key = "material.tensile_strength"
+                raw = self.recipe.section("material").get("tensile_strength", sb)
+            raise UserError("the tensile strength is below the yield stress", file=self.recipe.source,
+                            key=key, value=raw,
+                            allowed=f"a value >= the yield stress sigma_y = {sy:.6g} Pa (the bonds "
+                                    "would break before the material yields; for an elastic-brittle "
+                                    "specimen set laws.plasticity.law = \"none\")")
 
     def build(self):
         d = self.p["element_size"]
@@ -228,20 +263,64 @@ class Tension(Scene):
         if sel.sum() < 3:
             sel = t > self.ramp
         out = {}
-        Ea, _ = linear_fit(a["strain_yy"][sel], a["stress_yy_Pa"][sel])
-        nua, _ = linear_fit(a["strain_yy"][sel], -a["strain_xx"][sel])
+        warn: list[str] = []
+        ex, sy_, lat = a["strain_yy"][sel], a["stress_yy_Pa"][sel], -a["strain_xx"][sel]
+        Ea, ia = linear_fit(ex, sy_)
+        nua, ib = linear_fit(ex, lat)
         if integ.sys.plane == "strain":
             nu = nua / (1.0 + nua)
             E = Ea * (1.0 - nu * nu)
         else:
             nu, E = nua, Ea
-        out.update({"youngs_modulus_Pa": E, "poisson_ratio": nu,
-                    "apparent_modulus_Pa": Ea, "apparent_poisson_ratio": nua,
-                    "youngs_modulus_input_Pa": self.material["youngs_modulus"],
-                    "poisson_ratio_input": self.material["poisson_ratio"],
+        E_in, nu_in = self.material["youngs_modulus"], self.material["poisson_ratio"]
+        fit = {"youngs_modulus_Pa": E, "poisson_ratio": nu,
+               "apparent_modulus_Pa": Ea, "apparent_poisson_ratio": nua,
+               "r2_stress": r_squared(ex, sy_, Ea, ia), "r2_lateral": r_squared(ex, lat, nua, ib),
+               "strain_range": [float(ex.min()), float(ex.max())] if ex.size else [0.0, 0.0],
+               "time_range_s": [float(t[sel].min()), float(t[sel].max())] if ex.size else [0.0, 0.0],
+               "points": int(sel.sum())}
+        problems = elastic_fit_problems(fit, plane=integ.sys.plane)
+        fit["ok"] = not problems
+        out["elastic_fit"] = fit
+        out.update({"youngs_modulus_input_Pa": E_in, "poisson_ratio_input": nu_in,
                     "fit_points": int(sel.sum())})
+        if problems:
+            # not presented as a result: the plain keys are None, the numbers stay in elastic_fit
+            out.update({"youngs_modulus_Pa": None, "poisson_ratio": None,
+                        "apparent_modulus_Pa": None, "apparent_poisson_ratio": None})
+            warn.append("elastic fit refused (values withheld; the raw fit is in elastic_fit): "
+                        + "; ".join(problems))
+        else:
+            out.update({k: fit[k] for k in ("youngs_modulus_Pa", "poisson_ratio",
+                                            "apparent_modulus_Pa", "apparent_poisson_ratio")})
+            dev = []
+            if abs(E / E_in - 1.0) > E_TOLERANCE:
+                dev.append(f"E = {E:.4g} Pa is {E / E_in - 1.0:+.1%} off the input {E_in:.4g} Pa")
+            if abs(nu - nu_in) > NU_TOLERANCE:
+                dev.append(f"nu = {nu:.4f} is {nu - nu_in:+.4f} off the input {nu_in:.4g}")
+            fit["matches_input"] = not dev
+            if dev:
+                warn.append("the specimen does not reproduce the input elastic constants ("
+                            + "; ".join(dev) + f"; tolerance {E_TOLERANCE:.0%} in E, "
+                            f"{NU_TOLERANCE} in nu): the lattice does not represent this material")
         if plast:
-            out.update(fit_plastic(a, E, self.material, Ea, self.p["hardening_fit_max"]))
+            # the yield intercept, K_e and the strength do not use the fitted E (the section's
+            # plastic strain uses the input constants); the offset reading uses the fitted Ea
+            pl = fit_plastic(a, E, self.material, Ea, self.p["hardening_fit_max"])
+            warn.extend(pl.pop("warnings", []))
+            if problems:
+                # the section's plastic strain subtracts the elastic strain of the input
+                # constants, which this specimen does not reproduce: withheld as well
+                out["plastic_fit"] = pl
+                pl = {k: None for k in ("yield_stress_Pa", "hardening_modulus_Pa",
+                                        "ultimate_stress_Pa")}
+                warn.append("plastic readings withheld too (they are in plastic_fit): they rest "
+                            "on the elastic constants the fit could not establish")
+            out.update(pl)
+        if warn:
+            out["warnings"] = warn
+            out["fit_note"] = ("this run's fit did not pass its checks; see 'warnings' -- do not "
+                               "use the withheld or flagged values as results")
         return out
 
     def plot(self, rows, summary, out_dir):
@@ -271,10 +350,13 @@ class Tension(Scene):
         ax.set_ylim(0, max(a["von_mises_Pa"].max(), a["stress_yy_Pa"].max()) / 1e6 * 1.15 + 1e-9)
         ax.set_xlabel("strain [%]")
         ax.set_ylabel("stress [MPa]")
-        ttl = f"E = {summary['youngs_modulus_Pa']/1e9:.1f} GPa, nu = {summary['poisson_ratio']:.3f}"
-        if "yield_stress_Pa" in summary:
+        if summary.get("youngs_modulus_Pa") is None:
+            ttl = "elastic fit refused (see summary warnings)"
+        else:
+            ttl = f"E = {summary['youngs_modulus_Pa']/1e9:.1f} GPa, nu = {summary['poisson_ratio']:.3f}"
+        if summary.get("yield_stress_Pa") is not None:
             ttl += f"\nsigma_y = {summary['yield_stress_Pa']/1e6:.0f} MPa"
-            if "hardening_modulus_Pa" in summary:
+            if summary.get("hardening_modulus_Pa") is not None:
                 ttl += f", K_e = {summary['hardening_modulus_Pa']/1e6:.0f} MPa"
             if summary.get("ultimate_stress_Pa"):
                 ttl += f", sigma_b = {summary['ultimate_stress_Pa']/1e6:.0f} MPa"
@@ -303,11 +385,48 @@ def section_plastic_strain(F: np.ndarray, sig: np.ndarray, mat) -> float:
     return float(math.sqrt(2.0 / 3.0 * (ep * ep).sum()))
 
 
+# the elastic fit is refused below these (a linear elastic diagram is straight to ~1e-6; the
+# lateral strain of 16 rows is noisier) and flagged beyond these deviations from the input
+R2_STRESS_MIN = 0.999
+R2_LATERAL_MIN = 0.99
+MIN_FIT_POINTS = 5
+E_TOLERANCE = 0.10
+NU_TOLERANCE = 0.05
+
+
+def r_squared(x: np.ndarray, y: np.ndarray, slope: float, intercept: float) -> float:
+    """Coefficient of determination of the line y = slope x + intercept on (x, y)."""
+    if x.size < 2:
+        return float("nan")
+    res = y - (slope * x + intercept)
+    tot = y - y.mean()
+    sst = float((tot * tot).sum())
+    return 1.0 - float((res * res).sum()) / sst if sst > 0 else float("nan")
+
+
+def elastic_fit_problems(fit: dict, plane: str = "strain") -> list[str]:
+    """Why an elastic fit (``elastic_fit`` of the summary) cannot be vouched for; [] if it can."""
+    out = []
+    n = fit["points"]
+    if n < MIN_FIT_POINTS:
+        out.append(f"only {n} load-curve rows in the elastic fit range (at least {MIN_FIT_POINTS})")
+    for key, lo, what in (("r2_stress", R2_STRESS_MIN, "stress-strain"),
+                          ("r2_lateral", R2_LATERAL_MIN, "lateral-axial strain")):
+        r2 = fit[key]
+        if not (r2 >= lo):          # also NaN
+            out.append(f"the {what} line does not hold: R^2 = {r2:.6g} < {lo} over strain "
+                       f"{fit['strain_range'][0]:.3g} to {fit['strain_range'][1]:.3g} ({n} rows)")
+    E, nu = fit["youngs_modulus_Pa"], fit["poisson_ratio"]
+    if not (math.isfinite(E) and E > 0):
+        out.append(f"E = {E:.4g} Pa is not positive")
+    if not (math.isfinite(nu) and -1.0 < nu < 0.5):
+        out.append(f"nu = {nu:.4g} is outside (-1, 0.5)")
+    return out
+
+
 def fit_plastic(a: dict, E: float, material: dict, Ea: float, fit_max: float = 0.05) -> dict:
     """Yield stress, hardening modulus and ultimate stress from the simulated loading diagram.
 
-    * yield: the von Mises stress where the specimen's diagram leaves its elastic line by a
-      strain offset of 5e-4 (offset yield; the curve is still uniform there);
     * hardening: slope of the neck section's von Mises stress against its kinematic plastic
       strain over 0.01 < eps_p < ``hardening_fit_max`` (default 0.05, the small-strain range
       of the MCA pair kinematics d eps = d r / R) -- this is K_e in eps_p
@@ -315,24 +434,56 @@ def fit_plastic(a: dict, E: float, material: dict, Ea: float, fit_max: float = 0
       the plastic strain at the first broken bond is reported too
       (``hardening_modulus_large_strain_Pa``): there the small-strain pair kinematics make the
       elements accumulate a few per cent more plastic strain than the lattice's finite strain;
+    * yield (``yield_stress_Pa``): the intercept at eps_p = 0 of that hardening line, sigma_y of
+      sigma_eq = sigma_y + K_e eps_p.  The first yield is a transition, not a point: the section's
+      elements yield one after the other, in plane strain sigma_zz moves from nu sigma to
+      sigma / 2, and the grip rate is raised there; an offset reading inside it is high by
+      a few MPa whatever sigma_y is, so by a larger fraction the lower sigma_y / E
+      (+4.0 % at sigma_y / E = 0.00175).  The offset reading is kept as
+      ``yield_stress_offset_Pa``: the specimen's von Mises stress where its diagram leaves the
+      elastic line by a strain offset of 5e-4.  Without a hardening line (fewer than 3 rows
+      with eps_p > 0.002 before the first broken bond) the offset reading is reported, with a
+      warning;
     * ultimate: the largest von Mises true stress of the neck section (the stress at which the
       material breaks).
     """
     out = {}
+    warn = []
     eps, sig, seq = a["strain_yy"], a["stress_yy_Pa"], a["von_mises_Pa"]
     pre = a["broken_bonds"] == 0
     off = eps - sig / Ea
     k = np.where((off > 5e-4) & pre)[0]
+    y_off = None
     if len(k):
         i = k[0]
         f = (5e-4 - off[i - 1]) / max(off[i] - off[i - 1], 1e-300) if i > 0 else 1.0
-        out["yield_stress_Pa"] = float(seq[i - 1] + f * (seq[i] - seq[i - 1])) if i > 0 else float(seq[i])
+        y_off = float(seq[i - 1] + f * (seq[i] - seq[i - 1])) if i > 0 else float(seq[i])
+        out["yield_stress_offset_Pa"] = y_off
     ep, sq = a["section_plastic_strain"], a["section_von_mises_Pa"]
     epm = ep[pre].max() if pre.any() else 0.0
     sel = pre & (ep > 0.01) & (ep < min(fit_max, 0.8 * epm))
+    intercept = None
     if sel.sum() >= 3:
-        out["hardening_modulus_Pa"], _ = linear_fit(ep[sel], sq[sel])
+        out["hardening_modulus_Pa"], intercept = linear_fit(ep[sel], sq[sel])
         out["hardening_fit_range"] = [float(ep[sel].min()), float(ep[sel].max())]
+        out["hardening_fit_r2"] = r_squared(ep[sel], sq[sel], out["hardening_modulus_Pa"], intercept)
+    else:
+        sel = pre & (ep > 0.002) & (ep < 0.8 * epm)
+        if sel.sum() >= 3:
+            kk, intercept = linear_fit(ep[sel], sq[sel])
+            out["hardening_fit_range"] = [float(ep[sel].min()), float(ep[sel].max())]
+            out["hardening_fit_r2"] = r_squared(ep[sel], sq[sel], kk, intercept)
+            warn.append(f"the specimen broke before eps_p = 0.01 in the neck section: yield and "
+                        f"hardening read from eps_p = {out['hardening_fit_range'][0]:.3g} to "
+                        f"{out['hardening_fit_range'][1]:.3g} (no hardening_modulus_Pa reported)")
+    if intercept is not None:
+        out["yield_stress_Pa"] = float(intercept)
+        out["yield_method"] = "intercept of the neck-section hardening line at eps_p = 0"
+    elif y_off is not None:
+        out["yield_stress_Pa"] = y_off
+        out["yield_method"] = "offset 5e-4 of the specimen diagram (no hardening line)"
+        warn.append("no hardening line in the neck section: the yield stress is the offset "
+                    "reading, high by a few MPa (see fit_plastic)")
     sel = pre & (ep > 0.01) & (ep < 0.8 * epm)
     if sel.sum() >= 3:
         out["hardening_modulus_large_strain_Pa"], _ = linear_fit(ep[sel], sq[sel])
@@ -340,4 +491,6 @@ def fit_plastic(a: dict, E: float, material: dict, Ea: float, fit_max: float = 0
     out["ultimate_stress_Pa"] = float(sq.max())
     out["ultimate_engineering_stress_Pa"] = float(sig.max())
     out["fractured"] = bool(a["broken_bonds"][-1] > 0)
+    if warn:
+        out["warnings"] = warn
     return out
