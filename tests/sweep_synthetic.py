@@ -30,6 +30,10 @@ def run(task: dict) -> dict:
         raise RuntimeError("synthetic failure raised in the worker")
     folder = Path(task["folder"])
     folder.mkdir(parents=True, exist_ok=True)
+    work = float(os.environ.get("SWEEP_SYNTHETIC_WORK_S", "0"))
+    if work:                                  # stands in for the cost of a real run
+        import time
+        time.sleep(work)
     log = os.environ.get("SWEEP_SYNTHETIC_LOG")
     if log:                                   # one line per executed run (O_APPEND: atomic)
         with open(log, "a", encoding="utf-8") as f:

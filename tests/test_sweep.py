@@ -322,3 +322,56 @@ y = [0.3, 0.5]
 ''')
     res = run_sweep(load_sweep(p), tmp_path / "out", client=client, progress=False)
     assert res.figure and Path(res.figure).stat().st_size > 10000
+
+
+def test_killed_sweep_resumes_without_repeating_completed_runs(tmp_path):
+    """SIGKILL the whole sweep (client and workers) once some runs are in the table, then run
+    the same command again: every run the table had at the kill is reused, none is repeated."""
+    import os
+    import signal
+    p = _syn(tmp_path, mus="[0.0, 0.1]", tol=20)
+    log = tmp_path / "executed.log"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent), "SWEEP_SYNTHETIC_LOG": str(log),
+           "SWEEP_SYNTHETIC_WORK_S": "0.3"}
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "mcaframe.cli", "sweep", str(p), "--out", str(out),
+           "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    done_at_kill = []
+    try:
+        # wait for a condition, not a time: the table has at least 4 completed runs
+        import time
+        t_end = time.monotonic() + 240
+        while time.monotonic() < t_end and proc.poll() is None:
+            if (out / "runs.csv").is_file():
+                rows = [r for r in _rows(out / "runs.csv") if r["status"] == "completed"]
+                if len(rows) >= 4:
+                    done_at_kill = [r["run_key"] for r in rows]
+                    break
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert len(done_at_kill) >= 4, "the sweep never got 4 runs into its table"
+    before = log.read_text().splitlines()
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    after = log.read_text().splitlines()[len(before):]
+    rows = {row["run_key"]: row for row in _rows(out / "runs.csv")}
+    assert all(rows[k]["reused"] == "True" for k in done_at_kill)
+    # the second call executed only what the first had not completed
+    assert len(after) == len(rows) - sum(row["reused"] == "True" for row in rows.values())
+    assert len(after) < len(rows)
+    th = {t["laws.friction.coefficient"]: t for t in _rows(out / "thresholds.csv")}
+    for mu in ("0.0", "0.1"):
+        assert float(th[mu]["bracket_low_si"]) <= sweep_synthetic.star(float(mu)) < \
+            float(th[mu]["bracket_high_si"])
+
+
+def test_scheduler_address_runs_the_same_sweep(tmp_path, client):
+    """--scheduler: the sweep connects to a running scheduler by its address."""
+    spec = load_sweep(_syn(tmp_path, mus="[0.1]", tol=50))
+    res = run_sweep(spec, tmp_path / "out", scheduler=client.scheduler.address, progress=False)
+    t = res.thresholds[0]
+    assert t["status"] == "converged" and t["bracket_low_si"] <= 200e6 < t["bracket_high_si"]
