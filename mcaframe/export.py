@@ -268,6 +268,7 @@ def export_recording(path, frames="all", fmt: str = "extxyz", output=None) -> li
     if rec.notice:
         log.warning(rec.notice)
     box = recording_box(rec)
+    log.debug("export %s: %d frames, periodic box %s", rec.path, len(sel), box)
     stem = rec.path.stem
     try:
         if fmt == "extxyz":

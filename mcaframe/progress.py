@@ -169,6 +169,9 @@ def compile_kernel(integ, quiet: bool = False, stream=None) -> float:
     stream = stream if stream is not None else sys.stderr
     key = "parallel" if getattr(integ, "parallel", None) or _is_parallel(integ) else "serial"
     cached = kernel_is_compiled(integ.kernel)
+    py = getattr(integ.kernel, "py_func", None)
+    log.debug("kernel %s (%s): %s", getattr(py, "__module__", "?"), key,
+              {True: "compiled or cached", False: "to compile", None: "unknown"}[cached])
     say = (lambda text: _say(text, stream)) if not quiet else log.debug
     if cached is False:
         say(f"  compiling the kernel (first run on this machine, about "
