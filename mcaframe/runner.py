@@ -45,6 +45,7 @@ from .integrator import Integrator
 from .progress import Progress, compile_kernel  # noqa: F401 (Progress: moved to progress.py)
 from .model import build_model
 from .recipe import Recipe
+from .snapshot import Snapshot
 from .registry import plugin_versions, recorders as _recorders, scenes as _scenes
 from .system import System
 
@@ -299,6 +300,7 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
         if ck_groups is not None:
             integ.load_state(ck_groups, ck_meta["integrator"], source=str(resume))
             scene.load_state(ck_meta.get("scene", {}), integ)
+            _frames_from_groups(scene, ck_groups, ck_meta.get("scene_frames"))
             ck_rows = _rows_from_groups(ck_groups)
         # the [outputs] table is checked before the kernel compiles, so that a mistake there is
         # reported at once, not after a minute of compiling
@@ -930,6 +932,44 @@ def check_steps(recipe: Recipe, scene, integ, nsteps: int, opts: dict) -> None:
                         "or time step that needs fewer steps")
 
 
+def _frames_to_groups(scene) -> tuple[dict, list]:
+    """The snapshots a scene keeps for its pictures (``scene.frames``: label -> Snapshot, e.g.
+    the asperity scene's "start" and "mid-pass"), as checkpoint groups: a continued run draws
+    them as the uninterrupted run does, not the resume state under both labels."""
+    frames = getattr(scene, "frames", None)
+    groups, meta = {}, []
+    if not isinstance(frames, dict):
+        return groups, meta
+    for k, (label, snap) in enumerate(frames.items()):
+        if not isinstance(snap, Snapshot) or label == "end":
+            continue
+        g = {}
+        for part, d in (("e", snap.elements), ("p", snap.pairs)):
+            for name, arr in d.items():
+                a = np.asarray(arr)
+                if a.dtype.kind in "biuf" and "/" not in name:
+                    g[f"{part}.{name}"] = a.astype(np.int8) if a.dtype.kind == "b" else a
+        gname = f"scene_frame_{k}"
+        groups[gname] = g
+        meta.append({"label": label, "group": gname, "step": int(snap.step), "time": float(snap.time),
+                     "box": [float(b) for b in snap.box], "event": snap.event})
+    return groups, meta
+
+
+def _frames_from_groups(scene, groups: dict, meta) -> None:
+    if not meta or not isinstance(getattr(scene, "frames", None), dict):
+        return
+    for m in meta:
+        g = groups.get(m.get("group"))
+        if not g:
+            continue
+        el = {k[2:]: v for k, v in g.items() if k.startswith("e.")}
+        pr = {k[2:]: v for k, v in g.items() if k.startswith("p.")}
+        scene.frames[m["label"]] = Snapshot(step=int(m["step"]), time=float(m["time"]), elements=el,
+                                            pairs=pr, box=tuple(m.get("box", (0.0, 0.0))),
+                                            event=m.get("event", "cadence"))
+
+
 def _rows_from_groups(groups: dict) -> list[dict] | None:
     """The load-curve rows a checkpoint carries (None for a checkpoint written without them)."""
     g = groups.get("load_curve")
@@ -1029,6 +1069,10 @@ def write_run_checkpoint(path: Path, recipe: Recipe, scene, integ, *, rows: list
     if g is not None:
         groups["load_curve"] = g
     extra = {"run_id": run_id} if run_id else {}
+    fg, fmeta = _frames_to_groups(scene)
+    if fmeta:
+        groups.update(fg)
+        extra["scene_frames"] = fmeta
     write_checkpoint(path, groups, {"integrator": meta, "recipe": recipe.resolved(),
                                     "scene": scene.state(), "mcaframe": __version__, **extra})
 

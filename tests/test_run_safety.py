@@ -333,3 +333,43 @@ def test_a_stray_checkpoint_temporary_is_removed_on_resume(full, tmp_path):
     stray.write_bytes(b"\x89HDF half written")
     assert resume(work / "ck.h5", work) == 0
     assert not stray.exists()
+
+
+# --- 6: the pictures of a resumed run --------------------------------------------------------
+@pytest.mark.slow
+def test_structure_frames_survive_a_resume(tmp_path, monkeypatch):
+    """structure.png draws the start and mid-pass states the scene kept; after a resume they
+    are those of the uninterrupted run (they were both the resume state)."""
+    from mcaframe_plugins.asperity import AsperityContact
+    small = ROOT / "recipes" / "asperity_contact_small.toml"
+    sets = ["run.parallel=false", 'scene.sliding_distance="0.15 mm"', "run.output_every=50"]
+    seen = {}
+    orig_plot = AsperityContact.plot
+
+    def spy(self, rows_, summary_, out_dir):
+        seen[Path(out_dir).parent.name] = {k: (s.step, s.time) for k, s in self.frames.items()}
+        return orig_plot(self, rows_, summary_, out_dir)
+
+    monkeypatch.setattr(AsperityContact, "plot", spy)
+    ref = tmp_path / "ref"
+    assert run(ref, *sets, recipe=small) == 0
+    orig_up = AsperityContact.update_loading
+    mid_step = seen["ref"]["mid-pass"][0]
+
+    def term_after_mid(self, integ):
+        if integ.step >= mid_step + 500 and not getattr(self, "_sent", False):
+            self._sent = True
+            os.kill(os.getpid(), signal.SIGTERM)
+        return orig_up(self, integ)
+
+    monkeypatch.setattr(AsperityContact, "update_loading", term_after_mid)
+    cut = tmp_path / "cut"
+    assert run(cut, *sets, 'outputs.checkpoint="ck.h5"', recipe=small) == 130
+    monkeypatch.setattr(AsperityContact, "update_loading", orig_up)
+    resume_step = summary(cut)["run"]["steps"]
+    assert resume_step > mid_step
+    assert resume(cut / "ck.h5", cut) == 0
+    got, want = seen["cut"], seen["ref"]
+    assert got["start"] == want["start"] and got["start"][0] == 0
+    assert got["mid-pass"] == want["mid-pass"] and got["mid-pass"][0] < resume_step
+    assert got["end"] == want["end"]
