@@ -67,11 +67,13 @@ def mean_stress_sweeps_needed(MAT) -> tuple[int, float]:
     for row in np.atleast_2d(MAT):
         G = float(row[L.MG])
         if G > 0:
-            a = max(a, float(row[L.MKM]) * float(row[L.MA]) / (2.0 * G))
-    rho = a / (1.0 + a)
+            ai = float(row[L.MKM]) * float(row[L.MA]) / (2.0 * G)
+            if abs(ai) > abs(a):
+                a = ai
+    rho = abs(a / (1.0 + a))          # (a >= -1/3: K >= 0)
     for k in range(1, 100000):
         g = max((1.0 / (k + 1)) * (k / (k + 1.0)) ** k, 1.5 * 0.5 ** k)
-        if a * g * rho ** k <= SWEEP_TOL:
+        if abs(a) * g * rho ** k <= SWEEP_TOL:
             return k + 1, a
     return 100001, a
 
