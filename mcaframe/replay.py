@@ -105,6 +105,7 @@ class Recording:
         self.record_offset: int | None = None    # MCAP: offset of the record being read
         self.frames_counted: bool = True         # MCAP: lost frames could be counted (ours)
         self.mcap_summary = None                 # MCAP: the summary section, when it reads
+        self.metadata_damaged: bool = False      # the run metadata fails its checksum
         self.notice: str | None = None
         self.n_frames: int | None = None
         self.last_frame: dict | None = None
@@ -145,7 +146,10 @@ class Recording:
             where = "; ".join(_where(c) for c in self.damaged_chunks[:5])
             more = " ..." if len(self.damaged_chunks) > 5 else ""
             lost = self.damaged_frames
-            if not self.frames_counted:
+            if not self.frames_counted and self.format == "rrd":
+                lost_text = ("the frames lost cannot be counted (no frame numbers in the file, "
+                             "or no frame survived)")
+            elif not self.frames_counted:
                 lost_text = "the frames lost cannot be counted (not an mcaframe recording)"
             elif lost:
                 lost_text = ("recorded frames " + ", ".join(map(str, lost[:10]))
@@ -154,13 +158,19 @@ class Recording:
                 lost_text = "no frame is lost"
             text = (f"notice: {self.path.name} is damaged: {len(self.damaged_chunks)} damaged "
                     f"record(s) skipped (checksum or framing; at {where}{more}); {lost_text}; the "
-                    f"other {n} frames were read and pass their chunks' checksums")
+                    f"other {n} frames were read and pass their "
+                    f"{'chunks' if self.format == 'mcap' else 'frames'}' checksums")
             self.notice = text if self.notice is None else self.notice + "\n" + text
         elif self.damaged_frames:
             bad = ", ".join(map(str, self.damaged_frames[:10])) + (" ..." if len(self.damaged_frames) > 10 else "")
             text = (f"notice: {self.path.name} is damaged: {len(self.damaged_frames)} frame(s) fail "
                     f"their checksum and were skipped (recorded frame numbers {bad}); the other "
                     f"{n} frames are intact")
+            self.notice = text if self.notice is None else self.notice + "\n" + text
+
+        if self.metadata_damaged:
+            text = (f"notice: {self.path.name} is damaged: its run metadata (the recipe, versions, "
+                    "thickness, density, dt) fails its checksum; do not trust the recipe stored in it")
             self.notice = text if self.notice is None else self.notice + "\n" + text
 
     def scan(self) -> "Recording":
@@ -181,6 +191,14 @@ class Recording:
         return out
 
 
+def _check_metadata(rec: Recording) -> None:
+    """Check the run metadata against its stored checksum (recordings from before it have none)."""
+    from mcaframe.recorders.base import METADATA_CHECKSUM_KEY, metadata_digest
+
+    want = rec.metadata.get(METADATA_CHECKSUM_KEY)
+    rec.metadata_damaged = want is not None and metadata_digest(rec.metadata) != want
+
+
 def open_recording(path) -> Recording:
     """Open ``path`` (.mcap or .rrd, detected from its content).  Raises UserError for a missing,
     empty or foreign file; damage found while reading raises UserError from :meth:`Recording.frames`
@@ -196,7 +214,7 @@ def read_frames(path) -> Iterator[dict]:
 
     def gen():
         yield from rec.frames()
-        if rec.truncated or rec.damaged_frames or rec.damaged_chunks:
+        if rec.truncated or rec.damaged_frames or rec.damaged_chunks or rec.metadata_damaged:
             warnings.warn(rec.notice, TruncatedRecordingWarning, stacklevel=2)
 
     return gen()
@@ -476,6 +494,7 @@ def _mcap_frames(rec: Recording) -> Iterator[dict]:
                 if r.name == "mcaframe":
                     rec.metadata = dict(r.metadata)
                     ours = rec.metadata.get("format", "").startswith("mcaframe")
+                    _check_metadata(rec)
             elif isinstance(r, Statistics):
                 el = next((c for c, ch in channels.items() if ch.topic == "/elements"), None)
                 if el is not None and el in r.channel_message_counts:
@@ -586,18 +605,206 @@ def _salvage_rrd(path: pathlib.Path, out: pathlib.Path) -> int:
     return n
 
 
-def _rrd_chunks(rec: Recording):
+_RRD_KINDS = (1, 2, 3)     # SetStoreInfo, ArrowMsg, BlueprintActivationCommand; 0 ends the stream
+_RRD_TRAILER = 64          # bytes after the end-of-stream message's payload (Rerun writes 32)
+
+
+def _rrd_framing(data: bytes):
+    """Walk the message framing of an .rrd (12-byte header, then {kind u64, len u64, payload}*,
+    a kind-0 message ends the stream) without trusting it: returns (messages as (offset, kind,
+    length), damaged stretches as (offset, bytes), ended).  A header whose kind or length is
+    damaged is skipped to the next offset where two headers chain (or the end marker follows);
+    a last message cut short with nothing readable after it is a torn tail (``ended`` False),
+    not damage."""
+    n = len(data)
+
+    def is_end(p, length) -> bool:
+        """An end-of-stream message: its payload (the footer) reaches to the end of the file,
+        but for a short trailer."""
+        return p + 16 + length <= n and n - (p + 16 + length) <= _RRD_TRAILER
+
+    def head(p):
+        if p + 16 > n:
+            return None
+        return struct.unpack_from("<QQ", data, p)
+
+    def chains(p, hops=2) -> bool:
+        """A valid header at p whose successor is valid too (or the end of the data)."""
+        for _ in range(hops):
+            if p == n:
+                return True
+            h = head(p)
+            if h is None:
+                return False
+            k, length = h
+            if k == 0:
+                return is_end(p, length)
+            if k not in _RRD_KINDS or p + 16 + length > n:
+                return False
+            p += 16 + length
+        return True
+
+    def resync(p):
+        """The next offset >= p where a chain of headers starts, or None."""
+        pats = [struct.pack("<Q", k) for k in (0,) + _RRD_KINDS]
+        while True:
+            cands = [q for q in (data.find(pt, p) for pt in pats) if q >= 0]
+            if not cands:
+                return None
+            q = min(cands)
+            if chains(q):
+                return q
+            p = q + 1
+
+    def skip_ok(p) -> bool:
+        """The header at p has a damaged kind but a length that lands on a valid header."""
+        h = head(p)
+        return h is not None and h[1] > 0 and chains(p + 16 + h[1], 1)
+
+    msgs, damaged = [], []
+    off = 12
+    ended = False
+    while off + 16 <= n:
+        k, length = head(off)
+        nxt = off + 16 + length
+        if k == 0 and is_end(off, length):
+            ended = True
+            break
+        if k in _RRD_KINDS and nxt <= n:
+            if chains(nxt, 1) or skip_ok(nxt):
+                msgs.append((off, k, length))
+                off = nxt
+                continue
+            q = resync(off + 16)
+            if q is None or nxt <= q:
+                # this header is plausible and the one after it is damaged (or torn): keep this
+                # message (its payload is checked when it is decoded)
+                msgs.append((off, k, length))
+                if q is not None and nxt < q:
+                    damaged.append((nxt, q - nxt))
+                off = nxt if q is None else q
+            else:
+                damaged.append((off, q - off))           # this length overshoots a valid header
+                off = q
+            continue
+        if k not in _RRD_KINDS and 0 < length and nxt <= n and chains(nxt, 1):
+            damaged.append((off, 16 + length))          # damaged kind, intact length
+            off = nxt
+            continue
+        q = resync(off + 1)
+        if q is None:
+            if not (k in _RRD_KINDS and nxt > n):
+                damaged.append((off, n - off))
+            break                                        # else: a torn last message
+        damaged.append((off, q - off))
+        off = q
+    return msgs, damaged, ended
+
+
+def _rrd_stream(p):
     import rerun.chunk as rc
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        chunks = list(rc.RrdReader(str(p)).stream())
+    no_footer = any("footer" in str(w.message).lower() for w in caught)
+    return chunks, no_footer
 
-    def load(p):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            chunks = list(rc.RrdReader(str(p)).stream())
-        no_footer = any("footer" in str(w.message).lower() for w in caught)
-        return chunks, no_footer
 
+def _reraise_interrupt(e: BaseException) -> None:
+    """Let Ctrl-C and exit through; anything else a decoder raises on damaged bytes is a damaged
+    message."""
+    if isinstance(e, (KeyboardInterrupt, SystemExit, GeneratorExit, MemoryError)):
+        raise e
+
+
+class _RrdChunk:
+    """What the frame reader takes from a Rerun chunk (``rerun.chunk`` gives the same)."""
+
+    __slots__ = ("entity_path", "is_static", "_rb")
+
+    def __init__(self, entity_path: str, is_static: bool, rb):
+        self.entity_path, self.is_static, self._rb = entity_path, is_static, rb
+
+    def to_record_batch(self):
+        return self._rb
+
+
+def _pb_fields(b: bytes) -> dict:
+    """The top-level fields of a protobuf message (field number -> int or bytes); strict: any
+    inconsistency raises ValueError."""
+    def varint(i):
+        r = sh = 0
+        while True:
+            if i >= len(b) or sh > 63:
+                raise ValueError("bad varint")
+            c = b[i]
+            i += 1
+            r |= (c & 0x7F) << sh
+            sh += 7
+            if not c & 0x80:
+                return r, i
+    out, i = {}, 0
+    while i < len(b):
+        key, i = varint(i)
+        f, wt = key >> 3, key & 7
+        if wt == 0:
+            v, i = varint(i)
+        elif wt == 2:
+            n, i = varint(i)
+            if i + n > len(b):
+                raise ValueError("field runs past the message")
+            v, i = b[i:i + n], i + n
+        elif wt in (1, 5):
+            n = 8 if wt == 1 else 4
+            if i + n > len(b):
+                raise ValueError("field runs past the message")
+            v, i = b[i:i + n], i + n
+        else:
+            raise ValueError(f"wire type {wt}")
+        out[f] = v
+    return out
+
+
+def _rrd_arrow_msg(payload: bytes) -> _RrdChunk:
+    """Decode one ArrowMsg (protobuf: 2 compression, 3 uncompressed size, 4 encoding, 5 Arrow IPC
+    payload) with pyarrow, fully validated: damaged bytes raise here, in Python, instead of
+    reaching Rerun's decoder (which can abort the process on them)."""
+    import lz4.block
+    import pyarrow as pa
+
+    fs = _pb_fields(payload)
+    body, comp, size, enc = fs.get(5), fs.get(2, 1), fs.get(3), fs.get(4, 1)
+    if not isinstance(body, bytes) or enc != 1:
+        raise ValueError("not an Arrow IPC message")
+    if comp == 2:
+        if not isinstance(size, int) or size > 64 * len(body) + 4096:
+            raise ValueError("implausible uncompressed size")
+        raw = lz4.block.decompress(body, uncompressed_size=size)
+        if len(raw) != size:
+            raise ValueError("uncompressed size differs")
+    elif comp == 1:
+        raw = body
+    else:
+        raise ValueError(f"unknown compression {comp}")
+    batches = list(pa.ipc.open_stream(raw))
+    if not batches:
+        raise ValueError("no record batch")
+    rb = (batches[0] if len(batches) == 1
+          else pa.Table.from_batches(batches).combine_chunks().to_batches()[0])
+    rb.validate(full=True)            # offsets, lengths, UTF-8 of the strings
+    names = rb.schema.names           # (field names must decode too)
+    meta = rb.schema.metadata or {}
+    path = meta.get(b"rerun:entity_path")
+    if path is None or not names:
+        raise ValueError("no entity path")
+    static = not any((f.metadata or {}).get(b"rerun:kind") == b"index" for f in rb.schema)
+    return _RrdChunk(path.decode("utf-8"), static, rb)
+
+
+def _rrd_chunks_legacy(rec: Recording):
+    """Older RRD encodings: Rerun's own reader (a torn tail is cut at the last whole message)."""
     try:
-        chunks, no_footer = load(rec.path)
+        chunks, no_footer = _rrd_stream(rec.path)
         return chunks, not no_footer
     except (RuntimeError, ValueError, OSError) as first:
         with tempfile.TemporaryDirectory() as tmp:
@@ -606,21 +813,50 @@ def _rrd_chunks(rec: Recording):
                 kept = _salvage_rrd(rec.path, fixed)
                 if kept == 0:
                     raise ValueError("no complete message")
-                chunks, _ = load(fixed)
+                chunks, _ = _rrd_stream(fixed)
             except (RuntimeError, ValueError, OSError) as e:
                 raise UserError(f"damaged Rerun file, cannot read it ({first}; salvage: {e})",
                                 file=str(rec.path)) from None
         return chunks, False
 
 
+def _rrd_chunks(rec: Recording):
+    """(chunks, complete): the chunk of every intact message, in file order.  Each message is
+    framed and decoded on its own, so damage loses only the messages it hits; the damaged
+    stretches go to :attr:`Recording.damaged_chunks`.  A torn tail makes ``complete`` False."""
+    data = rec.path.read_bytes()
+    rec.damaged_chunks = []
+    try:
+        import lz4.block  # noqa: F401
+    except ImportError:
+        return _rrd_chunks_legacy(rec)
+    if len(data) < 12 or data[:4] != b"RRF2":
+        return _rrd_chunks_legacy(rec)
+    msgs, damaged, ended = _rrd_framing(data)
+    chunks = []
+    for off, kind, length in msgs:
+        if kind != 2:
+            continue                       # store info and blueprint commands: not needed
+        try:
+            chunks.append(_rrd_arrow_msg(data[off + 16:off + 16 + length]))
+        except BaseException as e:  # noqa: BLE001 -- anything the bytes make the decoders raise
+            _reraise_interrupt(e)
+            damaged.append((off, 16 + length))
+    if not chunks and not damaged and msgs:
+        return _rrd_chunks_legacy(rec)     # an encoding this reader does not know
+    rec.damaged_chunks = [{"offset": o, "bytes": nb, "steps": None} for o, nb in sorted(damaged)]
+    return chunks, ended
+
+
 def _rrd_frames(rec: Recording) -> Iterator[dict]:
     import pyarrow as pa
 
     chunks, complete = _rrd_chunks(rec)
-    rec.complete, rec.truncated = complete, not complete
+    rec.complete, rec.truncated = complete and not rec.damaged_chunks, not complete
     rec.damaged_frames = []
     rec.channels, rec.metadata = {}, {}
     rows = []        # (row id bytes, kind, record batch, row)
+    total_frames = None   # frames written (property at close), when it is intact
     for ch in chunks:
         path = ch.entity_path
         rb = ch.to_record_batch()
@@ -634,6 +870,13 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
             row = rb.to_pylist()[0]
             rec.metadata = {k: (v[0] if isinstance(v, list) and v else v) for k, v in row.items()
                             if not k.startswith("rerun.")}
+            _check_metadata(rec)
+            continue
+        if path == "/__properties/mcaframe_end":
+            try:
+                total_frames = int(rb.to_pylist()[0]["frames"][0])
+            except (KeyError, IndexError, TypeError, ValueError):
+                pass
             continue
         if ch.is_static:
             continue
@@ -648,6 +891,7 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
                         file=str(rec.path), value=sorted(rec.channels) or None)
     rows.sort(key=lambda t: t[0])       # row ids (TUIDs) sort in logging order
     from mcaframe.recorders.base import ELEMENT_FIELDS, NON_POSITION_FIELDS as crc_names, frame_crc
+    from mcaframe.recorders.base import bonds_crc
     order = {k: i for i, k in enumerate(ELEMENT_FIELDS)}
     recorded = 0     # frames in the file, damaged ones included
 
@@ -659,6 +903,9 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
 
     bonds = None
     index = 0
+    numbers: set[int] = set()     # recorded frame numbers seen (column "frame", when written)
+    numbered = False
+    bonds_from = None             # frame number of the last bond row (column "frame")
     for _rid, kind, rb, i in rows:
         crc = None
         try:
@@ -667,6 +914,15 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
                 if bi is not None and bj is not None:
                     bonds = np.stack([bi.to_numpy(zero_copy_only=False),
                                       bj.to_numpy(zero_copy_only=False)], axis=1).astype(np.int32)
+                    bfno = cell(rb, "frame", i)
+                    bonds_from = (int(bfno[0].as_py()) if bfno is not None and len(bfno)
+                                  and bfno[0].is_valid else None)
+                    bcrc = cell(rb, "bonds_crc", i)
+                    if bcrc is not None and len(bcrc) and bonds_crc(bonds) != bcrc[0].as_py():
+                        # a bond list that decodes to other pairs: never paired with a frame
+                        bonds, bonds_from = None, None
+                        rec.damaged_chunks.append({"offset": None, "bytes": 0, "steps": None})
+                        rec.complete = False
                 continue
             pos = cell(rb, "Points2D:positions", i)
             if pos is None:
@@ -694,13 +950,18 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
             sj = cell(rb, "scalars_json", i)
             sj_text = sj[0].as_py() if sj is not None and len(sj) else None
             recorded += 1
+            fno = cell(rb, "frame", i)
+            number = recorded - 1
+            if fno is not None and len(fno) and fno[0].is_valid:
+                number = int(fno[0].as_py())
+                numbered = True
             crc = cell(rb, "crc32", i)
             if crc is not None and len(crc):
                 # (recordings from before the checksum have no such column: not checked)
                 ok = (sj_text is not None and all(k in fields for k in crc_names)
                       and frame_crc(xy, fields, crc_names, time, event, sj_text) == crc[0].as_py())
                 if not ok:
-                    rec.damaged_frames.append(recorded - 1)
+                    rec.damaged_frames.append(number)
                     rec.complete = False
                     continue
             scalars = {}
@@ -711,12 +972,33 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
         except (ValueError, TypeError, KeyError, pa.ArrowException) as e:
             if crc is not None:
                 # a frame with a checksum that does not even decode is a damaged frame
-                rec.damaged_frames.append(recorded - 1)
+                rec.damaged_frames.append(number)
                 rec.complete = False
                 continue
             raise UserError(f"malformed Rerun row ({type(e).__name__}: {e})", file=str(rec.path)) from None
-        yield _frame(index, step, time, event, fields, scalars, bonds)
+        # the bond network of this frame: the last one logged, when the frame says it is that one
+        # (column bonds_frame); after damage without that column it cannot be confirmed
+        bf = cell(rb, "bonds_frame", i)
+        if bf is not None and len(bf) and bf[0].is_valid:
+            frame_bonds = bonds if bonds_from == int(bf[0].as_py()) else None
+        else:
+            frame_bonds = None if rec.damaged_chunks else bonds
+        numbers.add(number)
+        yield _frame(index, step, time, event, fields, scalars, frame_bonds)
         index += 1
+    # frames lost: the gaps in the recorded frame numbers (up to the count written at close),
+    # with a damaged message, a failed checksum, or damage that still decoded (e.g. a changed
+    # entity name) -- never a silent loss
+    if numbered or total_frames:
+        top = max(numbers | set(rec.damaged_frames) | {(total_frames or 0) - 1} | {-1})
+        failed = set(rec.damaged_frames)
+        rec.damaged_frames = sorted(set(range(top + 1)) - numbers)
+        if set(rec.damaged_frames) - failed and not rec.damaged_chunks:
+            rec.damaged_chunks.append({"offset": None, "bytes": 0, "steps": None})
+        if rec.damaged_frames:
+            rec.complete = False
+    elif rec.damaged_chunks:
+        rec.frames_counted = False
 
 
 # --------------------------------------------------------------------------------------------

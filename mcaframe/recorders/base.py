@@ -44,6 +44,18 @@ RESERVED_SCALAR_KEYS = ("step", "time", "event")
 
 FORMAT_VERSION = "1"
 
+#: Key of the run metadata's own checksum (MCAP metadata records carry none, nor do Rerun
+#: recording properties): SHA-256 of the other entries, see :func:`metadata_digest`.
+METADATA_CHECKSUM_KEY = "metadata_sha256"
+
+
+def metadata_digest(meta: dict) -> str:
+    """SHA-256 (hex) of a ``str -> str`` metadata map, its checksum entry left out."""
+    import hashlib
+
+    items = sorted((str(k), str(v)) for k, v in meta.items() if k != METADATA_CHECKSUM_KEY)
+    return hashlib.sha256(json.dumps(items, ensure_ascii=False).encode("utf-8")).hexdigest()
+
 
 def element_fields(snap: Snapshot) -> dict[str, np.ndarray]:
     """The recorded per-element fields of ``snap``: name -> (N,) float32 (fresh arrays).
@@ -87,6 +99,14 @@ def frame_crc(xy: np.ndarray, fields: dict, names, time_s: float, event: str,
     return zlib.crc32(scalars_json.encode("utf-8"), c)
 
 
+def bonds_crc(bonds: np.ndarray) -> int:
+    """CRC-32 of a bond list as a reader gets it back: (M, 2) int32, C order (Rerun frames)."""
+    import zlib
+
+    b = np.asarray(bonds).reshape(-1, 2)
+    return zlib.crc32(np.ascontiguousarray(b, np.int32).tobytes())
+
+
 def _need(el: dict, key: str):
     try:
         return el[key]
@@ -121,6 +141,7 @@ def run_info_strings(run_info: dict, options: dict, recorder: str) -> dict[str, 
            "options": json.dumps(options, sort_keys=True, default=str)}
     for k, v in run_info.items():
         out[str(k)] = v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
+    out[METADATA_CHECKSUM_KEY] = metadata_digest(out)
     return out
 
 

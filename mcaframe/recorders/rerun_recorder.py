@@ -35,7 +35,8 @@ import pyarrow as pa
 import rerun as rr
 
 from mcaframe.recorders.base import (ELEMENT_FIELDS, NON_POSITION_FIELDS, Recorder, element_fields,
-                                     frame_crc, option, run_info_strings, scalar_record)
+                                     bonds_crc, frame_crc, option, run_info_strings,
+                                     scalar_record)
 from mcaframe.snapshot import Snapshot
 
 ENTITY_ELEMENTS, ENTITY_BONDS, ENTITY_SCALARS = "elements", "bonds", "scalars"
@@ -82,6 +83,9 @@ def segments_arrow(pos: np.ndarray, pairs: np.ndarray) -> pa.Array:
     values = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=dtype.value_type)
     offsets = pa.array(np.arange(0, 2 * len(pairs) + 1, 2, dtype=np.int32))
     return pa.ListArray.from_arrays(offsets, values, type=dtype)
+
+
+END_PROPERTY = "mcaframe_end"     # recording property written at close: {"frames": n}
 
 
 class RerunRecorder(Recorder):
@@ -192,7 +196,9 @@ class RerunRecorder(Recorder):
                     rr.LineStrips2D(segments_arrow(pos, bonds), radii=width,
                                     colors=[170, 170, 170, 255]),
                     rr.AnyValues(bond_i=pa.array(bonds[:, 0], pa.int32()),
-                                 bond_j=pa.array(bonds[:, 1], pa.int32())))
+                                 bond_j=pa.array(bonds[:, 1], pa.int32()),
+                                 frame=pa.array([self._frame], pa.int64()),
+                                 bonds_crc=pa.array([bonds_crc(bonds)], pa.uint32())))
             self._bonds, self._bonds_frame = bonds.copy(), self._frame
 
         srec = scalar_record(snapshot)
@@ -205,6 +211,10 @@ class RerunRecorder(Recorder):
         anyv["scalars_json"] = pa.array([sj], pa.string())
         anyv["crc32"] = pa.array([frame_crc(pos, fields, ANY_FIELDS, float(snapshot.time),
                                             str(snapshot.event), sj)], pa.uint32())
+        # the frame's number and that of the bond network it uses: a reader that lost messages
+        # to damage can count the frames lost and never pairs a frame with the wrong bonds
+        anyv["frame"] = pa.array([self._frame], pa.int64())
+        anyv["bonds_frame"] = pa.array([self._bonds_frame], pa.int64())
         rec.log(ENTITY_ELEMENTS, rr.Points2D(pos, colors=colors), rr.AnyValues(**anyv))
 
         for k, v in srec.items():
@@ -231,6 +241,12 @@ class RerunRecorder(Recorder):
         with self._lock:
             self._closed = True
         self._flusher.join()
+        try:
+            # the number of frames, so that a reader can tell the last frames lost to damage
+            self._rec.send_property(END_PROPERTY,
+                                    rr.AnyValues(frames=pa.array([self._frame], pa.int64())))
+        except Exception:  # noqa: BLE001 -- only a help for damaged files
+            pass
         try:
             self._rec.flush()
         finally:
