@@ -36,7 +36,6 @@ from __future__ import annotations
 import logging
 import math
 import pathlib
-from typing import Iterable
 from xml.sax.saxutils import quoteattr
 
 import numpy as np

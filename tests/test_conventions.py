@@ -15,8 +15,6 @@ import sys
 import textwrap
 from pathlib import Path
 
-import pytest
-
 import mcaframe
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,8 +132,6 @@ def test_core_install_without_rerun_gives_one_error(tmp_path):
 def test_compile_notice_before_and_time_after(tmp_path, monkeypatch):
     # a tiny Numba function with the disk cache, in a module of its own: the first call
     # compiles (notice before, time after), a fresh dispatcher then finds it cached (no notice)
-    from mcaframe.progress import compile_kernel, kernel_is_compiled
-
     monkeypatch.setenv("MCAFRAME_CACHE_DIR", str(tmp_path / "cache"))
     mod = tmp_path / "tiny_kernel_mod.py"
     mod.write_text("import numba\n@numba.njit(cache=True)\ndef run_steps(n):\n    return n + 1\n")
