@@ -345,7 +345,7 @@ class PullOff(Scene):
         ax[0].plot(a["displacement_m"][att] * 1e6, a["traction_Pa"][att] / 1e6, label="attached")
         ax[0].plot(a["displacement_m"][~att] * 1e6, a["traction_Pa"][~att] / 1e6, lw=0.6,
                    color="C7", label="separated (the blocks ring)")
-        ax[0].set_xlabel("driven displacement [um]")
+        ax[0].set_xlabel("driven displacement [µm]")
         ax[0].set_ylabel("traction [MPa]")
         ax[0].axhline(summary["adhesion_peak_traction_input_Pa"] / 1e6, color="gray", ls="--", lw=0.8)
         ax[0].legend(fontsize=7)

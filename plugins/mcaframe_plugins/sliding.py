@@ -243,7 +243,7 @@ class Sliding(Scene):
         ax[1].plot(a["time_s"] * 1e6, a["friction_ratio"])
         ax[1].axhline(summary["friction_coefficient_input"], color="gray", ls="--", lw=0.8)
         ax[1].set_ylabel("T / N")
-        ax[1].set_xlabel("time [us]")
+        ax[1].set_xlabel("time [µs]")
         ax[0].set_title(f"T/N = {summary['friction_ratio'] or 0:.4f} (input mu = "
                         f"{summary['friction_coefficient_input']:g})", fontsize=9)
         fig.tight_layout()
