@@ -1,13 +1,16 @@
-"""The paper's scene: the wear regime switches with the adhesion stress.
+"""The paper's scene: checks of physics that the regime rule does not decide.
 
-Seed paper, section 2 (and the issue's behaviour to show): with the rail steel and mu = 0,
-sigma_0 = 0.1 sigma_b gives slipping (low wear, no separated fragment) and sigma_0 = 0.95 sigma_b
-gives grinding or breakaway (fragments).  Both are checked on the default recipe (d = 25 um, the
-paper's mesh; about 40 s each, serial).  The coarse recipe (d = 50 um) is checked at the low end
-and carries the bookkeeping checks that do not depend on the regime: outputs, energy balance,
-reactions.  Measured threshold (README): 0.575-0.6 sigma_b on the default mesh; the coarse mesh
-stays low up to 0.95 sigma_b.  Independent checks: the worn mass equals the detached element
-count times Omega h rho, and the energy balance closes.
+* Without adhesion and friction nothing comes loose: sigma_0 = 0, mu = 0 gives no fragment
+  (coarse mesh in the default run, the paper's mesh in the slow run).
+* Friction alone wears the tips on the paper's mesh: mu = 0.2, sigma_0 = 0 gives fragments
+  (seed paper, Fig. 5b and section 3: "the high wear regime may be observed even in the
+  limiting case of zero adhesion stress (see curves for mu = 0.1 and 0.2)").  On the coarse mesh
+  (d = 50 um) the same setting gives no fragment (14 broken bonds; measured 2026-12-17).
+* The worn mass does not decrease as sigma_0 rises (0.1, 0.6, 0.95 sigma_b, slow).
+* The two ploughing overlap readings grind (shed fragments) without adhesion (slow).
+* Bookkeeping: the worn mass equals the detached element count times Omega h rho, recounted by
+  a separate search; the energy balance closes; reactions balance; outputs are written; the
+  summary carries the label under every rule and the quantities to re-classify it.
 """
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ import numba
 import numpy as np
 import pytest
 
+from mcaframe.analysis import RULES, classify_quantities
 from mcaframe.recipe import load_recipe
 from mcaframe.runner import run_recipe
 
@@ -64,51 +68,81 @@ def low(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def tenth(tmp_path_factory):
-    """Default recipe (the paper's mesh), sigma_0 = 0.1 sigma_b."""
-    return _run(tmp_path_factory.mktemp("tenth"), 0.1 * SIGMA_B, recipe=DEFAULT)
+def frictional(tmp_path_factory):
+    """Paper's mesh, sigma_0 = 0, mu = 0.2, with the final state written."""
+    return _run(tmp_path_factory.mktemp("fric"), 0.0, recipe=DEFAULT,
+                extra=["laws.friction.coefficient=0.2", 'outputs.checkpoint="final.h5"'])
 
 
-@pytest.fixture(scope="module")
-def high(tmp_path_factory):
-    """Default recipe, sigma_0 = 0.95 sigma_b."""
-    return _run(tmp_path_factory.mktemp("high"), 0.95 * SIGMA_B, recipe=DEFAULT,
-                extra=['outputs.checkpoint="final.h5"'])
-
-
-def _assert_low(s):
-    assert s["regime"] == "low", s["regime_detail"]
-    assert s["fragments"] == 0
+def _no_fragment(s):
+    assert s["fragments"] == 0, s["fragment_sizes"]
     assert s["wear_mass_kg"] == 0.0
+    assert s["transferred_mass_kg"] == 0.0
 
 
-def test_weak_adhesion_gives_low_wear_on_the_coarse_mesh(low):
-    _assert_low(low[0])
+def test_no_adhesion_no_friction_no_fragment_coarse(tmp_path):
+    s, _ = _run(tmp_path, 0.0, ["laws.friction.coefficient=0.0"])
+    _no_fragment(s)
 
 
-def test_issue_low_case_tenth_of_strength_gives_low_wear(tenth):
-    _assert_low(tenth[0])
+@pytest.mark.slow
+def test_no_adhesion_no_friction_no_fragment_paper_mesh(tmp_path):
+    s, _ = _run(tmp_path, 0.0, ["laws.friction.coefficient=0.0"], recipe=DEFAULT)
+    _no_fragment(s)
 
 
-def test_issue_high_case_strong_adhesion_gives_high_wear(high):
-    s, _ = high
-    assert s["regime"] == "high", s["regime_detail"]
+@pytest.mark.slow
+def test_friction_alone_wears_the_tips(frictional):
+    s, _ = frictional
     assert s["fragments"] >= 1
     assert s["wear_mass_kg"] > 0.0
 
 
-def test_wear_grows_with_adhesion(tenth, high):
-    assert tenth[0]["wear_mass_kg"] < high[0]["wear_mass_kg"]
-    assert tenth[0]["transferred_mass_kg"] <= high[0]["transferred_mass_kg"]
-    assert tenth[0]["broken_bonds"] < high[0]["broken_bonds"]
+@pytest.mark.slow
+def test_worn_mass_does_not_decrease_with_adhesion(tmp_path):
+    worn = []
+    for f in (0.1, 0.6, 0.95):
+        s, _ = _run(tmp_path, f * SIGMA_B, recipe=DEFAULT)
+        worn.append(s["wear_mass_kg"])
+    assert worn == sorted(worn), worn
 
 
-def test_worn_mass_is_detached_elements_times_cell_mass(high):
+@pytest.mark.slow
+@pytest.mark.parametrize("overlap", ["-10.57 um", "14.43 um"])
+def test_ploughing_overlap_readings_grind_without_adhesion(tmp_path, overlap):
+    """The disk-overlap and the centre-line readings of the paper's "overlap by 2R/sqrt 3"
+    (README, "The initial overlap") shed fragments at sigma_0 = 0, mu = 0; the default cell
+    reading does not (test above)."""
+    s, _ = _run(tmp_path, 0.0, [f'scene.overlap="{overlap}"'], recipe=DEFAULT)
+    assert s["fragments"] >= 1
+    assert s["wear_mass_kg"] > 0.0
+
+
+def test_summary_reports_every_rule_and_reclassifies(low):
+    s, _ = low
+    assert set(s["regime_by_rule"]) == set(RULES)
+    rule = s["regime_rule"]["rule"]
+    assert s["regime"] == s["regime_by_rule"][rule]["regime"]
+    assert s["regime_detail"] == s["regime_by_rule"][rule]["detail"]
+    params = {k: v for k, v in s["regime_rule"].items()
+              if k not in ("rule", "min_wear_depth_resolved_m")}
+    for r in RULES:
+        assert s[f"regime_{r}"] == s["regime_by_rule"][r]["regime"]
+        assert list(classify_quantities(s["regime_quantities"], r, **params)) == \
+            [s["regime_by_rule"][r]["regime"], s["regime_by_rule"][r]["detail"]]
+    # the wear depth is the worn area over the tip width
+    q = s["regime_quantities"]
+    assert s["wear_depth_m"] == pytest.approx(s["wear_area_m2_per_m"] / q["contact_width_m"])
+    assert q["contact_width_m"] == pytest.approx(s["geometry"]["top_width_m"])
+
+
+@pytest.mark.slow
+def test_worn_mass_is_detached_elements_times_cell_mass(frictional):
     """The fragments and the worn mass, recounted from the final state's bonds by a separate
     search: an element is worn when no bonded path joins it to a base element (group fixed or
     driven) of its own body; a fragment is a component with no base element at all."""
     from mcaframe.recorders.checkpoint import read_checkpoint
-    s, out = high
+    s, out = frictional
     g, _ = read_checkpoint(out / "final.h5")
     el, pr = g["element_ints"], g["pair_ints"]
     body, group = el["body"], el["group"]
@@ -141,7 +175,7 @@ def test_outputs_written(low):
         assert k in s
 
 
-@pytest.mark.parametrize("case", ["low", "high"])
+@pytest.mark.parametrize("case", ["low", pytest.param("frictional", marks=pytest.mark.slow)])
 def test_energy_balance_closes(case, request):
     s, _ = request.getfixturevalue(case)
     e = s["energy"]

@@ -339,6 +339,7 @@ class AsperityContact(Scene):
         }
         if notes:
             out["warnings"] = notes
+            out["regime_rule_note"] = " | ".join(notes)   # survives a runner that rebuilds "warnings"
         sb = self.material.get("tensile_strength")
         if out["adhesion_stress_Pa"] is not None and sb:
             out["adhesion_over_strength"] = out["adhesion_stress_Pa"] / sb
@@ -355,7 +356,7 @@ class AsperityContact(Scene):
                 frames.append({"x": s.elements["x"], "radius": s.elements["radius"],
                                "eps_p": s.elements["eps_p"], "pi": s.pairs["pi"],
                                "pj": s.pairs["pj"], "state": s.pairs["state"], "box": s.box})
-                labels.append(f"{k} (t = {s.time * 1e6:.1f} us)")
+                labels.append(f"{k} (t = {s.time * 1e6:.1f} µs)")
         if frames:
             p = Path(out_dir) / "structure.png"
             plot_evolution(frames, p, labels)
@@ -374,7 +375,7 @@ class AsperityContact(Scene):
             ttl += f", sigma_0 = {summary['adhesion_stress_Pa'] / 1e6:.0f} MPa"
         ax[0].set_title(ttl, fontsize=9)
         ax[1].plot(a["sliding_m"] * 1e3, a["wear_mass_kg"] * 1e9, color="C3")
-        ax[1].set_ylabel("worn mass [ug]")
+        ax[1].set_ylabel("worn mass [µg]")
         ax[1].set_xlabel("sliding distance [mm]")
         fig.tight_layout()
         p = Path(out_dir) / "forces.png"

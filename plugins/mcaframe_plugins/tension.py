@@ -319,8 +319,9 @@ class Tension(Scene):
             out.update(pl)
         if warn:
             out["warnings"] = warn
-            out["fit_note"] = ("this run's fit did not pass its checks; see 'warnings' -- do not "
-                               "use the withheld or flagged values as results")
+            # (the note repeats the warnings: it survives a runner that rebuilds "warnings")
+            out["fit_note"] = ("this run's fit did not pass its checks -- do not use the withheld "
+                               "or flagged values as results: " + " | ".join(warn))
         return out
 
     def plot(self, rows, summary, out_dir):
