@@ -279,6 +279,24 @@ def run_recipe(recipe: Recipe | None, out_dir: str | Path, *, progress: bool = T
     ``out_dir`` that no mcaframe run there created; ``guard=False`` turns the divergence guard
     off.  The folder is locked for the run (a second run into it is refused), marked running
     from the first moment, and every output path must lie inside it."""
+    # SIGTERM before the run steps (reading, building, compiling) stops like Ctrl-C does then
+    try:
+        old_term = signal.signal(signal.SIGTERM, _term_as_interrupt)
+    except ValueError:          # not the main thread
+        old_term = None
+    try:
+        return _run_recipe(recipe, out_dir, progress=progress, quiet=quiet, resume=resume,
+                           force=force, guard=guard)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _term_as_interrupt(signum, frame):
+    raise KeyboardInterrupt("SIGTERM")
+
+
+def _run_recipe(recipe, out_dir, *, progress, quiet, resume, force, guard) -> dict:
     out = Path(out_dir)
     t_start = time.perf_counter()
     ck_groups = ck_meta = None
