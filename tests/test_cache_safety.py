@@ -234,3 +234,58 @@ def test_read_only_package_and_home_fall_back_with_one_warning(tmp_path):
     assert "Traceback" not in r.stderr
     assert r.stderr.count("no writable folder for the compiled-code cache") == 1, r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1]) == {"folder": "not writable"}
+
+
+# ------------------------------------------------------- the real kernel, end to end (slow)
+REAL = textwrap.dedent("""
+    import json, sys, warnings
+    warnings.simplefilter("always")
+    sys.path[:0] = [{root!r}, {plugins!r}]
+    import numpy as np
+    from mcaframe.lattice import Rectangle, hex_points
+    from mcaframe.system import Material, SceneData, System
+    from mcaframe.integrator import Integrator
+    from mcaframe.model import build_model
+    from mcaframe import layout as L
+    d = 25e-6
+    pts = hex_points(Rectangle(0, 8 * d, 0, 6 * d), d)
+    n = len(pts)
+    sc = SceneData(x=pts, d=d, thickness=d, body=np.zeros(n, np.int32), group=np.zeros(n, np.int8),
+                   bcmask=np.zeros(n, np.int32), bcv=np.zeros((n, 2)),
+                   materials=[Material(7800.0, 206e9, 0.28)], material=np.zeros(n, np.int32))
+    s = System(sc)
+    s.E[L.EVX] = 2.0 * np.sin(s.E[L.EY] / (3 * d))
+    it = Integrator(s, build_model({{}}, {{}}), damping=0.0)
+    it.advance(30)
+    k = it.kernel
+    print(json.dumps({{"hits": sum(k.stats.cache_hits.values()),
+                      "misses": sum(k.stats.cache_misses.values()),
+                      "state": s.E.ravel().tolist()}}))
+""")
+
+
+@pytest.mark.slow
+def test_real_kernel_with_a_truncated_cache_file_recompiles_once_and_replaces_it(tmp_path):
+    """The composed step kernel (about 10 s to compile): a truncated data file gives one warning
+    and the same state, and the next process loads the replaced file (a cache hit)."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["MCAFRAME_CACHE_DIR"] = str(tmp_path / "cache")
+    code = REAL.format(root=str(ROOT), plugins=str(ROOT / "plugins"))
+
+    def run():
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                           timeout=600)
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
+        return json.loads(r.stdout.strip().splitlines()[-1]), r.stderr
+
+    first, _ = run()
+    data = sorted((tmp_path / "cache" / "kernels" / "__pycache__").glob("step_*.run_steps-*.nbc"))
+    assert len(data) == 1
+    blob = data[0].read_bytes()
+    data[0].write_bytes(blob[: len(blob) // 3])
+    second, err = run()
+    assert err.count("damaged compiled-code cache") == 1, err
+    assert second["misses"] >= 1 and second["state"] == first["state"]
+    third, err = run()
+    assert third["hits"] >= 1 and third["misses"] == 0 and "RuntimeWarning" not in err, err
+    assert third["state"] == first["state"]
