@@ -338,15 +338,18 @@ def _run_recipe(recipe, out_dir, *, progress, quiet, resume, force, guard) -> di
         folder.abandon()
         raise
     try:
+        # the final checkpoint of a run that completed (also one the scene ended early, e.g. a
+        # separated specimen) has nothing left to step
+        done = bool(ck_meta) and ck_meta.get("run_status") == "completed"
         return _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder,
                     progress=progress, quiet=quiet, resume=resume, guard=guard, est=est,
-                    t_start=t_start)
+                    t_start=t_start, done=done)
     finally:
         folder.close()
 
 
 def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, progress, quiet,
-         resume, guard, est, t_start) -> dict:
+         resume, guard, est, t_start, done=False) -> dict:
     out = folder.path
     if not quiet:
         what = "continuing" if resume else "running"
@@ -449,7 +452,7 @@ def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, 
             record(it, "cadence", row)
         if cad.checkpoint_due(it):
             write_run_checkpoint(cad.checkpoint_path, recipe, scene, integ, rows=rows,
-                                 run_id=folder.run_id)
+                                 run_id=folder.run_id, status="running")
             folder.add(cad.checkpoint_rel)
 
     def on_break(it):
@@ -460,7 +463,7 @@ def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, 
     try:
         if not rows or resume is None:
             observe(integ)
-        if status == "completed" and stop_sig is None:
+        if status == "completed" and stop_sig is None and not done:
             integ.run(nsteps - integ.step, every=every, callback=observe,
                       progress=lambda d, t, e: prog(d, t, e))
         if stop_sig is not None:
@@ -484,7 +487,7 @@ def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, 
     if cad.checkpoint_path is not None and status != "diverged":
         # (a diverged state is not worth continuing: the last periodic checkpoint stays)
         write_run_checkpoint(cad.checkpoint_path, recipe, scene, integ, rows=rows,
-                             run_id=folder.run_id)
+                             run_id=folder.run_id, status=status)
         folder.add(cad.checkpoint_rel)
     wall = time.perf_counter() - t_run
     summary = {"scene": scene.name, "status": status}
@@ -1079,7 +1082,7 @@ def _read_rows(path: Path, upto_step: int) -> list[dict]:
 
 
 def write_run_checkpoint(path: Path, recipe: Recipe, scene, integ, *, rows: list | None = None,
-                         run_id: str | None = None) -> None:
+                         run_id: str | None = None, status: str | None = None) -> None:
     """Write the run's checkpoint; with ``rows``, the load-curve rows so far go with it (group
     ``load_curve``), so that a run continued from it into any folder has its whole load curve,
     and a resume can check that the rows beside a checkpoint are its own."""
@@ -1089,6 +1092,8 @@ def write_run_checkpoint(path: Path, recipe: Recipe, scene, integ, *, rows: list
     if g is not None:
         groups["load_curve"] = g
     extra = {"run_id": run_id} if run_id else {}
+    if status:
+        extra["run_status"] = status      # "running" (periodic), or how the run ended (final)
     fg, fmeta = _frames_to_groups(scene)
     if fmeta:
         groups.update(fg)

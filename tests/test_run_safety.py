@@ -373,3 +373,11 @@ def test_structure_frames_survive_a_resume(tmp_path, monkeypatch):
     assert got["start"] == want["start"] and got["start"][0] == 0
     assert got["mid-pass"] == want["mid-pass"] and got["mid-pass"][0] < resume_step
     assert got["end"] == want["end"]
+
+
+def test_resuming_a_completed_run_adds_no_steps(full, tmp_path):
+    """The final checkpoint of a run the scene ended early (the specimen separated) has nothing
+    left to step: continued elsewhere, it gives the same load curve (it stepped on, 7 rows)."""
+    assert resume(full / "ck.h5", tmp_path) == 0
+    assert rows(tmp_path) == rows(full)
+    assert summary(tmp_path)["run"]["steps"] == summary(full)["run"]["steps"]
