@@ -31,6 +31,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import mmap
+import os
 import pathlib
 import struct
 import tempfile
@@ -824,24 +826,25 @@ def _rrd_chunks(rec: Recording):
     """(chunks, complete): the chunk of every intact message, in file order.  Each message is
     framed and decoded on its own, so damage loses only the messages it hits; the damaged
     stretches go to :attr:`Recording.damaged_chunks`.  A torn tail makes ``complete`` False."""
-    data = rec.path.read_bytes()
     rec.damaged_chunks = []
     try:
         import lz4.block  # noqa: F401
     except ImportError:
         return _rrd_chunks_legacy(rec)
-    if len(data) < 12 or data[:4] != b"RRF2":
-        return _rrd_chunks_legacy(rec)
-    msgs, damaged, ended = _rrd_framing(data)
-    chunks = []
-    for off, kind, length in msgs:
-        if kind != 2:
-            continue                       # store info and blueprint commands: not needed
-        try:
-            chunks.append(_rrd_arrow_msg(data[off + 16:off + 16 + length]))
-        except BaseException as e:  # noqa: BLE001 -- anything the bytes make the decoders raise
-            _reraise_interrupt(e)
-            damaged.append((off, 16 + length))
+    with open(rec.path, "rb") as fh:
+        if fh.read(4) != b"RRF2" or os.fstat(fh.fileno()).st_size < 12:
+            return _rrd_chunks_legacy(rec)
+        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
+            msgs, damaged, ended = _rrd_framing(data)
+            chunks = []
+            for off, kind, length in msgs:
+                if kind != 2:
+                    continue               # store info and blueprint commands: not needed
+                try:
+                    chunks.append(_rrd_arrow_msg(data[off + 16:off + 16 + length]))
+                except BaseException as e:  # noqa: BLE001 -- anything the bytes make the decoders raise
+                    _reraise_interrupt(e)
+                    damaged.append((off, 16 + length))
     if not chunks and not damaged and msgs:
         return _rrd_chunks_legacy(rec)     # an encoding this reader does not know
     rec.damaged_chunks = [{"offset": o, "bytes": nb, "steps": None} for o, nb in sorted(damaged)]
