@@ -6,7 +6,8 @@
   (seed paper, Fig. 5b and section 3: "the high wear regime may be observed even in the
   limiting case of zero adhesion stress (see curves for mu = 0.1 and 0.2)").  On the coarse mesh
   (d = 50 um) the same setting gives no fragment (14 broken bonds; measured 2026-12-17).
-* The worn mass does not decrease as sigma_0 rises (0.1, 0.6, 0.95 sigma_b, slow).
+* The worn mass does not decrease as sigma_0 rises (0.1, 0.6, 0.95 sigma_b, slow); between 0.6
+  and 0.75 sigma_b it does, by one element (a strict xfail records it).
 * The two ploughing overlap readings grind (shed fragments) without adhesion (slow).
 * Bookkeeping: the worn mass equals the detached element count times Omega h rho, recounted by
   a separate search; the energy balance closes; reactions balance; outputs are written; the
@@ -105,6 +106,14 @@ def test_worn_mass_does_not_decrease_with_adhesion(tmp_path):
         s, _ = _run(tmp_path, f * SIGMA_B, recipe=DEFAULT)
         worn.append(s["wear_mass_kg"])
     assert worn == sorted(worn), worn
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known (docs/wear.md, 'Measured'): single-element noise; "
+                   "2 elements come loose at 0.6 sigma_b, 1 at 0.75 sigma_b (2026-12-17)")
+def test_worn_mass_does_not_decrease_between_06_and_075_strength(tmp_path):
+    worn = [_run(tmp_path, f * SIGMA_B, recipe=DEFAULT)[0]["wear_mass_kg"] for f in (0.6, 0.75)]
+    assert worn[1] >= worn[0], worn
 
 
 @pytest.mark.slow
