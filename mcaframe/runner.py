@@ -497,6 +497,11 @@ def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, 
     if rows:
         try:
             summary.update(scene.summarize(integ, rows))
+            sw = summary.pop("warnings", None)        # the scene's own notes come first
+            if isinstance(sw, list):
+                warnings[:0] = [str(w) for w in sw]
+            elif sw:
+                warnings.insert(0, str(sw))
         except Exception as e:
             if status == "completed":
                 raise

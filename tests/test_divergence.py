@@ -111,7 +111,7 @@ def test_plastic_tension_near_incompressibility_closes_its_energy_balance(tmp_pa
     assert e["external_work"] > 0
     assert abs(e["balance_residual"]) < 0.01 * e["external_work"]
     assert s["energy_residual"]["relative"] < 0.01
-    assert s["warnings"] == []
+    assert not [w for w in s["warnings"] if "energy balance" in w]
     assert s["resolved"]["run"]["mean_stress_iterations"] > 2
     # the plastic strain stays physical (the blow-up reached 11.6 within one row)
     rows = list(csv.DictReader(open(tmp_path / "load_curve.csv")))
