@@ -58,6 +58,25 @@ class TruncatedRecordingWarning(UserWarning):
 # --------------------------------------------------------------------------------------------
 # format detection
 # --------------------------------------------------------------------------------------------
+def _one_bit_off(a: bytes, b: bytes) -> bool:
+    return len(a) == len(b) and sum(bin(x ^ y).count("1") for x, y in zip(a, b)) == 1
+
+
+def _rrd_magic_flipped(path) -> bool:
+    """An RRF2 file whose magic has one flipped bit: the first message's header after it says
+    so (a store-info message, kind 1, of a plausible length)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(28)
+            size = os.fstat(fh.fileno()).st_size
+    except OSError:
+        return False
+    if len(head) < 28 or not _one_bit_off(head[:4], b"RRF2"):
+        return False
+    kind, length = struct.unpack_from("<QQ", head, 12)
+    return kind == 1 and 0 < length < min(size, 1 << 20)
+
+
 def detect_format(path) -> str:
     """``"mcap"`` or ``"rrd"`` from the file's magic bytes; UserError otherwise."""
     path = pathlib.Path(path)
@@ -77,7 +96,7 @@ def detect_format(path) -> str:
         if head != MCAP_MAGIC and len(head) < 8:
             raise UserError("MCAP file cut inside its magic bytes; nothing to read", file=str(path))
         return "mcap"
-    if head[:4] in RRD_MAGICS:
+    if head[:4] in RRD_MAGICS or _rrd_magic_flipped(path):
         return "rrd"
     kind = "a PNG image" if head == PNG_MAGIC else "neither MCAP nor Rerun (.rrd) data"
     raise UserError(f"not a recording: the file is {kind}", file=str(path),
@@ -832,10 +851,14 @@ def _rrd_chunks(rec: Recording):
     except ImportError:
         return _rrd_chunks_legacy(rec)
     with open(rec.path, "rb") as fh:
-        if fh.read(4) != b"RRF2" or os.fstat(fh.fileno()).st_size < 12:
+        magic = fh.read(4)
+        if os.fstat(fh.fileno()).st_size < 12 or (magic != b"RRF2"
+                                                  and not _rrd_magic_flipped(rec.path)):
             return _rrd_chunks_legacy(rec)
         with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
             msgs, damaged, ended = _rrd_framing(data)
+            if magic != b"RRF2":
+                damaged.append((0, 4))     # a flipped bit in the magic: the messages are fine
             chunks = []
             for off, kind, length in msgs:
                 if kind != 2:

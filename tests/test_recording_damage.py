@@ -188,3 +188,15 @@ def test_a_file_that_is_not_a_recording_is_still_refused(tmp_path):
     p.write_bytes(b"RRF2" + os.urandom(400))
     with pytest.raises(UserError):
         _read(p)
+
+
+def test_flipped_bit_in_the_rrd_magic_keeps_every_frame(tmp_path):
+    src = _write(tmp_path / "run.rrd")
+    _, good = _read(src)
+    d = bytearray(src.read_bytes())
+    d[1] ^= 0x04                                   # "RRF2" -> "RVF2"
+    bad = tmp_path / "bad.rrd"
+    bad.write_bytes(bytes(d))
+    rec, frames = _read(bad)
+    assert len(frames) == len(good) and "damaged" in rec.notice
+    _check_subset(frames, good)
