@@ -173,6 +173,15 @@ def _check_sections(data: dict, src: str) -> None:
             raise UserError("unknown section", file=src, key=name, allowed=", ".join(SECTIONS))
 
 
+# No library for --set (issue 22).  The value is parsed by tomllib (stdlib), so it is typed as in
+# a recipe file (0.4, 500e6, true, "25 um", [1, 2]; text that is not TOML stays a string); what
+# is left is the dotted-path walk, the loop below, with our own error messages.  The libraries
+# that would do more do it differently: OmegaConf.from_dotlist types values by YAML rules (null
+# and ~ give None, which a TOML recipe cannot hold) and adds PyYAML and an ANTLR runtime;
+# dotty-dict, dpath and glom.assign walk a path only (the value would still come from tomllib,
+# and their errors would need rewrapping into ours); tomlkit parses the same TOML as tomllib (it
+# is for editing TOML files with their layout kept).  None would remove code.  benchmarks/bench_libraries.py checks the
+# typing ("override").
 def apply_override(data: dict, text: str, source: str = "--set") -> None:
     if "=" not in text:
         raise UserError("an override must look like section.key=value", file="--set", value=text,
