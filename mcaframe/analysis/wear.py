@@ -55,10 +55,10 @@ __all__ = [
 # Kept instead of scipy.sparse.csgraph.connected_components (issue 22): SciPy gives the same
 # labels (with the same input checks, and its labels already come in lowest-index order), but is
 # slower at every size measured (benchmarks/bench_libraries.py, median of 9 interleaved rounds,
-# 3 runs on the shared 2-vCPU VM): 7-10x on the default asperity scene (2958 elements, 8496
-# bonds: 0.22-0.28 ms here, 1.6-2.5 ms), 2.3-3.1x on a 40k-element lattice, 1.05-1.7x on 640k;
-# the whole analyze_wear of the scene 1.9-2.4x (2.2 ms -> 3.7-6.0 ms, once per load-curve row);
-# its first call in a run 0.1 s against 0.02 s.  See benchmarks/README.md, bench_libraries.py.
+# 4 runs on the shared 2-vCPU VM): 7.6-10x on the default asperity scene (2958 elements, 8496
+# bonds: 0.21-0.28 ms here, 1.3-2.5 ms), 2.3-3.1x on a 40k-element lattice, 1.05-1.6x on 640k;
+# the whole analyze_wear of the scene 1.9-2.4x (2.2-2.6 ms -> 3.7-6.0 ms, once per load-curve
+# row); its first call in a run (numba already started) 0.10-0.13 s against 0.02 s.  See benchmarks/README.md, bench_libraries.py.
 # ---------------------------------------------------------------------------------------------
 @numba.njit(cache=True, nogil=True)
 def _find(parent, i):

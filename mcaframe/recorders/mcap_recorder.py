@@ -90,12 +90,14 @@ _POINT3_DT = np.dtype([("tag", "u1"), ("len", "u1"), ("tx", "u1"), ("x", "<f8"),
 _MSG_OVERHEAD = 64        # record header bytes per message inside a chunk (upper bound)
 
 # Raw bytes kept instead of the protobuf classes (issue 22), measured at 10k elements and 29.6k
-# bonds (benchmarks/bench_libraries.py, median of 9 interleaved rounds, shared 2-vCPU VM); both
-# ways decode, with the foxglove_schemas_protobuf classes, to identical messages:
-# * /bonds SceneUpdate: 0.57-0.71 ms here; 21 ms with the classes at their fastest (points.add
-#   per point, indices.extend; 75 ms with Point3 objects), 26 ms with foxglove-sdk's
-#   foxglove.messages classes and encode() (Rust, but still one Point3 object per point):
-#   35-46x; a whole write() of a frame whose bonds changed 18.7 -> 37.6 ms (1.9x).
+# bonds (benchmarks/bench_libraries.py, median of 9 interleaved rounds, 2-3 runs on the
+# shared 2-vCPU VM); both ways decode, with the foxglove_schemas_protobuf classes, to
+# identical messages:
+# * /bonds SceneUpdate: 0.6-1.3 ms here; 21-35 ms with the classes at their fastest (points.add
+#   per point, indices.extend; 50-110 ms with Point3 objects): 26-46x; 26-28 ms with
+#   foxglove-sdk's foxglove.messages classes and encode() (Rust, but still one Point3 object per
+#   point): 35-40x.  A whole write() of a frame whose bonds changed: 19-26 ms here, 38-59 ms
+#   with the classes (1.9-2.4x).
 # * /elements PointCloud payload: appending it after the serialised head costs 40-110 us a
 #   frame, ``pc.data = payload`` and SerializeToString 160-210 us (1.8-3.8x: one more copy).
 # _varint is a public-API gap: protobuf's own varint encoder is private (internal.encoder).
