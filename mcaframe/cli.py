@@ -104,6 +104,13 @@ def _cmd_scenes(args) -> int:
         for p in cls.all_params():
             d = "" if p.default is None else f", default {p.default:g}"
             print(f"    {p.name} [{p.unit}] in {p.allowed()}{d}: {p.doc}")
+        if getattr(cls, "analysis_rules", None):          # the scene's [analysis] keys
+            default, rules = cls.analysis_rules
+            print(f"    analysis.rule in {', '.join(repr(r) for r in rules)}, default {default!r}: "
+                  "the wear-regime rule (docs/wear.md)")
+        for p in getattr(cls, "analysis_params", ()):
+            d = "" if p.default is None else f", default {p.default:g}"
+            print(f"    analysis.{p.name} [{p.unit}] in {p.allowed()}{d}: {p.doc}")
     return 0
 
 

@@ -81,6 +81,7 @@ class AsperityContact(Scene):
     name = "asperity_contact"
     doc = __doc__
     analysis_params = ANALYSIS_PARAMS
+    analysis_rules = (ANALYSIS_RULE_DEFAULT, RULES)
     params = (
         Parameter("height", "m", "asperity height D", default=0.5e-3, lo=0.0, lo_open=True),
         Parameter("top_width", "m", "width of the asperity tip", default=0.25e-3, lo=0.0, lo_open=True),
