@@ -19,7 +19,7 @@ import pytest
 from mcaframe.errors import UserError
 from mcaframe.recipe import load_recipe
 from mcaframe.runner import run_recipe
-from mcaframe_plugins.tension import elastic_fit_problems, fit_plastic, r_squared
+from mcaframe_plugins.tension import elastic_fit_problems, fit_plastic, r_squared, slope_stderr
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "uniaxial_tension.toml"
@@ -73,9 +73,21 @@ def test_r_squared_is_the_squared_correlation_of_a_least_squares_line():
     assert r_squared(x, y, k, b) == pytest.approx(np.corrcoef(x, y)[0, 1] ** 2, rel=1e-12)
 
 
+def test_slope_stderr_matches_the_textbook_formula():
+    """Compared with numpy's covariance of a polyfit (its diagonal is the slope's variance,
+    scaled by SS_res / (n - 2))."""
+    rng = np.random.default_rng(5)
+    x = np.linspace(0.0, 2e-3, 40)
+    y = 0.4 * x + 1e-6 * rng.standard_normal(40)
+    (k, b), cov = np.polyfit(x, y, 1, cov="unscaled")
+    res = y - (k * x + b)
+    assert slope_stderr(x, y, k, b) == pytest.approx(math.sqrt(cov[0, 0] * (res @ res) / 38), rel=1e-9)
+
+
 def _fit(**kw):
     f = {"youngs_modulus_Pa": 2e11, "poisson_ratio": 0.3, "r2_stress": 0.9999999,
-         "r2_lateral": 0.99999, "strain_range": [3e-4, 1.4e-3], "points": 50}
+         "r2_lateral": 0.99999, "lateral_slope_stderr": 1e-4, "strain_range": [3e-4, 1.4e-3],
+         "points": 50}
     f.update(kw)
     return f
 
@@ -83,7 +95,9 @@ def _fit(**kw):
 def test_elastic_fit_problems():
     assert elastic_fit_problems(_fit()) == []
     assert any("R^2" in p for p in elastic_fit_problems(_fit(r2_stress=0.98)))
-    assert any("R^2" in p for p in elastic_fit_problems(_fit(r2_lateral=float("nan"))))
+    assert any("standard error" in p for p in elastic_fit_problems(_fit(lateral_slope_stderr=0.02)))
+    # a flat lateral line (nu ~ 0: the pair law) is a valid fit whatever its R^2
+    assert elastic_fit_problems(_fit(r2_lateral=0.1, poisson_ratio=0.001)) == []
     assert any("rows" in p for p in elastic_fit_problems(_fit(points=2)))
     assert any("(-1, 0.5)" in p for p in elastic_fit_problems(_fit(poisson_ratio=0.58)))
     assert any("positive" in p for p in elastic_fit_problems(_fit(youngs_modulus_Pa=-1.0)))

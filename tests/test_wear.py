@@ -1,5 +1,8 @@
 """Wear analysis: union-find components, fragments, transferred material, regime labels.
 
+The regime tests here are those of the ``element_count`` rule (the rule before 2026-12-17); the
+``wear_depth`` rule and the mesh objectivity of both are in ``tests/test_regime_rule.py``.
+
 Expected values come from hand-built graphs or from geometry (which side of a cut line an
 element lies on, how many lattice bonds a line crosses), never from the code under test.
 """
@@ -365,7 +368,9 @@ def test_regime_high_breakaway_half_asperity():
 
 
 def test_regime_boundary_is_a_ratio():
-    # the same configuration at another element size gives the same label
+    # element_count rule: the same configuration with every length scaled (element size and
+    # asperity together) gives the same label.  (Refining the mesh at a fixed geometry does not:
+    # tests/test_regime_rule.py.)
     for d_scale in (1.0, 1e3):
         x, body, group, a, b, init, asp = two_asperities()
         n0 = int((body == 0).sum())

@@ -276,6 +276,7 @@ class Tension(Scene):
         fit = {"youngs_modulus_Pa": E, "poisson_ratio": nu,
                "apparent_modulus_Pa": Ea, "apparent_poisson_ratio": nua,
                "r2_stress": r_squared(ex, sy_, Ea, ia), "r2_lateral": r_squared(ex, lat, nua, ib),
+               "lateral_slope_stderr": slope_stderr(ex, lat, nua, ib),
                "strain_range": [float(ex.min()), float(ex.max())] if ex.size else [0.0, 0.0],
                "time_range_s": [float(t[sel].min()), float(t[sel].max())] if ex.size else [0.0, 0.0],
                "points": int(sel.sum())}
@@ -386,10 +387,12 @@ def section_plastic_strain(F: np.ndarray, sig: np.ndarray, mat) -> float:
     return float(math.sqrt(2.0 / 3.0 * (ep * ep).sum()))
 
 
-# the elastic fit is refused below these (a linear elastic diagram is straight to ~1e-6; the
-# lateral strain of 16 rows is noisier) and flagged beyond these deviations from the input
+# the elastic fit is refused below these (a linear elastic diagram is straight to ~1e-6 in
+# R^2; the lateral line is judged by the standard error of its slope nu', because a lattice
+# with nu ~ 0 (the pair law) has a flat lateral line whose R^2 means nothing) and flagged beyond
+# these deviations from the input
 R2_STRESS_MIN = 0.999
-R2_LATERAL_MIN = 0.99
+LATERAL_SLOPE_SE_MAX = 0.005
 MIN_FIT_POINTS = 5
 E_TOLERANCE = 0.10
 NU_TOLERANCE = 0.05
@@ -405,18 +408,29 @@ def r_squared(x: np.ndarray, y: np.ndarray, slope: float, intercept: float) -> f
     return 1.0 - float((res * res).sum()) / sst if sst > 0 else float("nan")
 
 
+def slope_stderr(x: np.ndarray, y: np.ndarray, slope: float, intercept: float) -> float:
+    """Standard error of the least-squares slope: sqrt(SS_res / (n - 2) / S_xx)."""
+    if x.size < 3:
+        return float("nan")
+    res = y - (slope * x + intercept)
+    sxx = float(((x - x.mean()) ** 2).sum())
+    return math.sqrt(float((res * res).sum()) / (x.size - 2) / sxx) if sxx > 0 else float("nan")
+
+
 def elastic_fit_problems(fit: dict, plane: str = "strain") -> list[str]:
     """Why an elastic fit (``elastic_fit`` of the summary) cannot be vouched for; [] if it can."""
     out = []
     n = fit["points"]
     if n < MIN_FIT_POINTS:
         out.append(f"only {n} load-curve rows in the elastic fit range (at least {MIN_FIT_POINTS})")
-    for key, lo, what in (("r2_stress", R2_STRESS_MIN, "stress-strain"),
-                          ("r2_lateral", R2_LATERAL_MIN, "lateral-axial strain")):
-        r2 = fit[key]
-        if not (r2 >= lo):          # also NaN
-            out.append(f"the {what} line does not hold: R^2 = {r2:.6g} < {lo} over strain "
-                       f"{fit['strain_range'][0]:.3g} to {fit['strain_range'][1]:.3g} ({n} rows)")
+    r2 = fit["r2_stress"]
+    if not (r2 >= R2_STRESS_MIN):          # also NaN
+        out.append(f"the stress-strain line does not hold: R^2 = {r2:.6g} < {R2_STRESS_MIN} over "
+                   f"strain {fit['strain_range'][0]:.3g} to {fit['strain_range'][1]:.3g} ({n} rows)")
+    se = fit.get("lateral_slope_stderr", float("nan"))
+    if not (se <= LATERAL_SLOPE_SE_MAX):
+        out.append(f"the lateral-axial strain line does not hold: its slope has a standard error "
+                   f"of {se:.3g} > {LATERAL_SLOPE_SE_MAX} (R^2 {fit.get('r2_lateral', float('nan')):.6g})")
     E, nu = fit["youngs_modulus_Pa"], fit["poisson_ratio"]
     if not (math.isfinite(E) and E > 0):
         out.append(f"E = {E:.4g} Pa is not positive")
