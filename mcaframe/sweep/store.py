@@ -22,7 +22,8 @@ from pathlib import Path
 __all__ = ["ResultsStore"]
 
 RUN_COLUMNS = ("point", "run_key", "folder", "status", "reused", "label", "regime",
-               "regime_detail", "fragments", "largest_fragment", "wear_mass_kg",
+               "regime_detail", "regime_wear_depth", "regime_element_count", "wear_depth_m",
+               "junction_wear_coefficient", "fragments", "largest_fragment", "wear_mass_kg",
                "transferred_mass_kg", "broken_bonds", "energy_residual", "friction_force_peak_N",
                "friction_force_mean_N", "adhesion_over_strength", "elements", "steps",
                "wall_time_s", "message")

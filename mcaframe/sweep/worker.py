@@ -20,9 +20,10 @@ from pathlib import Path
 __all__ = ["run_point", "row_from_summary", "read_completed"]
 
 # the summary values copied into the results table (when the scene reports them)
-SUMMARY_FIELDS = ("regime", "regime_detail", "fragments", "wear_mass_kg", "transferred_mass_kg",
-                  "broken_bonds", "friction_force_peak_N", "friction_force_mean_N",
-                  "adhesion_over_strength")
+SUMMARY_FIELDS = ("regime", "regime_detail", "regime_wear_depth", "regime_element_count",
+                  "wear_depth_m", "junction_wear_coefficient", "fragments", "wear_mass_kg",
+                  "transferred_mass_kg", "broken_bonds", "friction_force_peak_N",
+                  "friction_force_mean_N", "adhesion_over_strength")
 
 
 def row_from_summary(summary: dict, regime_field: str = "regime") -> dict:
@@ -34,6 +35,10 @@ def row_from_summary(summary: dict, regime_field: str = "regime") -> dict:
     for part in regime_field.split("."):
         reg = reg.get(part) if isinstance(reg, dict) else None
     row["label"] = reg if isinstance(reg, str) else None
+    if row.get("regime_wear_depth") is None and isinstance(summary.get("regime_by_rule"), dict):
+        for rule, lab in summary["regime_by_rule"].items():
+            if isinstance(lab, dict):
+                row[f"regime_{rule}"] = lab.get("regime")
     en = summary.get("energy") or {}
     w = en.get("external_work")
     res = en.get("balance_residual")
