@@ -325,6 +325,7 @@ def _run_recipe(recipe, out_dir, *, progress, quiet, resume, force, guard) -> di
         # the [outputs] table is checked before the kernel compiles, so that a mistake there is
         # reported at once, not after a minute of compiling
         cad = Cadence(recipe, integ, every, out, nsteps)
+        check_outputs_keys(recipe)
         folder = OutputFolder(out, force=force)
         folder.confine(_output_names(recipe), recipe.source)
     folder.open()                       # creates, locks, reads the previous run's manifest
@@ -615,8 +616,15 @@ class OutputFolder:
     # -- before anything is written ----------------------------------------------------------
     def confine(self, names: dict[str, str], source: str) -> None:
         root = self.path.resolve()
+        seen: dict[Path, str] = {(root / MANIFEST): MANIFEST, (root / LOCK): LOCK}
         for key, rel in names.items():
             p = Path(rel)
+            r = (root / p).resolve()
+            if r in seen and key.startswith("outputs."):
+                raise UserError(f"two outputs in one file: this path is also '{seen[r]}'",
+                                file=source, key=key, value=rel,
+                                allowed="a file name of its own for every output")
+            seen[r] = key
             bad = p.is_absolute() or not _inside(root, (root / p).resolve())
             if bad or (root / p).resolve() == root:
                 if key.startswith("outputs."):
@@ -1194,19 +1202,27 @@ def _close_all(recs) -> None:
             print(f"warning: closing recorder {type(r).__name__}: {e}", file=sys.stderr)
 
 
+def check_outputs_keys(recipe: Recipe) -> None:
+    """An unknown ``[outputs]`` key is refused (recorders declare their options)."""
+    tab = dict(recipe.section("outputs"))
+    avail = _recorders()
+    declared = [cls.options for cls in avail.values()]
+    if tab and all(o is not None for o in declared):
+        known = set(avail) | set(CADENCE_KEYS) | {k for o in declared for k in o}
+        unknown = sorted(set(tab) - known)
+        if unknown:
+            raise UserError("unknown outputs key", file=recipe.where(f"outputs.{unknown[0]}"),
+                            key=f"outputs.{unknown[0]}", value=tab[unknown[0]],
+                            allowed=", ".join(sorted(known)))
+
+
 def open_recorders(recipe: Recipe, out: Path, integ, append: bool = False,
                    folder: "OutputFolder | None" = None) -> list:
     tab = dict(recipe.section("outputs"))
     if not tab:
         return []
     avail = _recorders()
-    declared = [cls.options for cls in avail.values()]
-    if all(o is not None for o in declared):
-        known = set(avail) | set(CADENCE_KEYS) | {k for o in declared for k in o}
-        unknown = sorted(set(tab) - known)
-        if unknown:
-            raise UserError("unknown outputs key", file=recipe.source, key=f"outputs.{unknown[0]}",
-                            value=tab[unknown[0]], allowed=", ".join(sorted(known)))
+    check_outputs_keys(recipe)
     recs = []
     opts = {k: v for k, v in tab.items() if k not in avail}
     run_info = {"recipe": recipe.resolved(), "versions": {"mcaframe": __version__,

@@ -381,3 +381,21 @@ def test_resuming_a_completed_run_adds_no_steps(full, tmp_path):
     assert resume(full / "ck.h5", tmp_path) == 0
     assert rows(tmp_path) == rows(full)
     assert summary(tmp_path)["run"]["steps"] == summary(full)["run"]["steps"]
+
+
+@pytest.mark.parametrize("sets", [['outputs.checkpoint="load_curve.csv"'],
+                                  ['outputs.checkpoint="summary.json"'],
+                                  ['outputs.checkpoint="a.h5"', 'outputs.mcap="a.h5"']])
+def test_two_outputs_in_one_file_are_refused(tmp_path, capsys, sets):
+    out = tmp_path / "o"
+    assert run(out, *sets) == 2
+    assert "two outputs in one file" in one_error_line(capsys)
+    assert not out.exists()
+
+
+def test_an_unknown_outputs_key_leaves_a_used_folder_untouched(tmp_path, capsys):
+    assert run(tmp_path, "scene.strain=0.01") == 0
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert run(tmp_path, "outputs.bogus=1") == 2
+    assert "outputs.bogus" in one_error_line(capsys)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
