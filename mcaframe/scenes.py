@@ -28,6 +28,9 @@ class Scene:
     # when the run may end before total_steps (e.g. "when the specimen separates"): the
     # progress line then gives its ETA as an upper bound
     stops_early = ""
+    # whether the scene reads an [analysis] section (its wear-regime rule); a scene that does
+    # not refuses one, so that no key is silently ignored
+    reads_analysis = False
 
     def __init__(self, recipe, material: dict[str, float], model=None):
         self.recipe = recipe
@@ -41,6 +44,13 @@ class Scene:
             raise UserError(f"unknown key for scene '{self.name}'", file=recipe.source,
                             key=f"scene.{unknown[0]}", value=tab[unknown[0]],
                             allowed=", ".join(sorted(known)))
+        an = recipe.section("analysis")
+        if an and not self.reads_analysis:
+            k = sorted(an)[0]
+            raise UserError(f"scene '{self.name}' has no [analysis] keys", file=recipe.source,
+                            key=f"analysis.{k}", value=an[k],
+                            allowed="no [analysis] section (its keys belong to the "
+                                    "asperity_contact scene)")
         self.p: dict[str, Any] = {}
         for prm in self.all_params():
             self.p[prm.name] = recipe.quantity("scene", prm)

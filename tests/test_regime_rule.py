@@ -241,3 +241,15 @@ def test_bad_rule_and_missing_width_are_refused(coarse):
         classify_regime(rep, coarse["asp"], rule="wear_depth")       # no contact width
     with pytest.raises(TypeError):
         classify_regime(rep, coarse["asp"], contact_width=W, min_wear=1.0)
+
+
+@pytest.mark.parametrize("recipe", ["pulloff.toml", "sliding.toml", "simple_shear.toml"])
+def test_scenes_without_a_regime_refuse_an_analysis_section(recipe):
+    """A scene with no wear-regime rule must not silently ignore [analysis] keys."""
+    from pathlib import Path
+    from mcaframe.errors import UserError
+    from mcaframe.recipe import load_recipe
+    from mcaframe.runner import build
+    root = Path(__file__).resolve().parents[1] / "recipes"
+    with pytest.raises(UserError, match=r"analysis\.rule"):
+        build(load_recipe(root / recipe, ['analysis.rule="element_count"']))

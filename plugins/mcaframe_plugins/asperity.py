@@ -109,6 +109,7 @@ class AsperityContact(Scene):
     )
     # the keys that `scale` multiplies (lengths, and the ramp time: time scales with length at
     # a fixed velocity)
+    reads_analysis = True
     SCALED = ("element_size", "thickness", "height", "top_width", "substrate", "overlap",
               "clearance", "sliding_distance", "ramp_time")
 
