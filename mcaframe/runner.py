@@ -341,7 +341,10 @@ def _run_recipe(recipe, out_dir, *, progress, quiet, resume, force, guard) -> di
     try:
         # the final checkpoint of a run that completed (also one the scene ended early, e.g. a
         # separated specimen) has nothing left to step
-        done = bool(ck_meta) and ck_meta.get("run_status") == "completed"
+        # (with a different recipe, e.g. a longer pass, the run is extended: it steps on)
+        done = (bool(ck_meta) and ck_meta.get("run_status") == "completed"
+                and json.dumps(ck_meta.get("recipe"), sort_keys=True, default=str)
+                == json.dumps(recipe.resolved(), sort_keys=True, default=str))
         return _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder,
                     progress=progress, quiet=quiet, resume=resume, guard=guard, est=est,
                     t_start=t_start, done=done)
@@ -440,7 +443,10 @@ def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, 
         if stop_sig is not None:
             it.request_stop = True      # (a signal between two kernel calls)
         if guard and diverged is None:
-            why = divergence(it)
+            # (the energies of the row when the scene wrote them all: not computed twice)
+            en = {k[7:-2]: v for k, v in row.items() if k.startswith("energy_") and k.endswith("_J")}
+            why = divergence(it, en if {"balance_residual", "external_work", "kinetic",
+                                        "elastic"} <= set(en) else None)
             if why is not None:
                 diverged = f"{why}, at step {it.step} (t = {it.t:.4e} s)"
                 status = "diverged"
