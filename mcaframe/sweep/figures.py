@@ -158,9 +158,15 @@ def make_figure(spec, res, out: Path) -> str | None:
         ax.fill_between(xr, [yr[0]] * 2, [yr[1]] * 2, alpha=0.18, color=f"C{7 + j % 3}",
                         label=pr.get("label", "paper"), lw=0)
     span = (max(xs_all) / min(xs_all)) if xs_all and min(xs_all) > 0 else 10.0
+    nser = len(series)
+    logx = bool(pl.get("x_log", span > 20))
     for c, (name, pts) in enumerate(sorted(series.items(), key=lambda kv: _num(kv[0]))):
         pts.sort()
         col = f"C{c}"
+        # series side by side, so that markers at the same x stay visible
+        off = (c - 0.5 * (nser - 1)) * (0.025 if logx else 0.01 * (max(xs_all) - min(xs_all)))
+        raw = list(pts)                 # the fit uses the true x
+        pts = [((x * 10 ** off) if logx else (x + off), lo, hi, st) for x, lo, hi, st in pts]
         lab = f"{skey.split('.')[-1]} = {name}" if skey else "mcaframe"
         conv = [(x, lo, hi) for x, lo, hi, st in pts if lo is not None and hi is not None
                 and st in ("converged", "not_converged", "completed")]
@@ -183,8 +189,11 @@ def make_figure(spec, res, out: Path) -> str | None:
                             arrowprops=dict(arrowstyle="->", color=col))
                 ax.plot([x], [lo], "^", color=col, label=lab)
                 lab = None
+            elif st == "inverted":          # high at lo, low at hi: no single threshold
+                ax.plot([x], [0.5], "x", color=col, ms=8, label=lab)
+                lab = None
         if pl.get("fit") == "logistic" and spec.threshold is not None:
-            ok = [(x, 0.5 * (l + h), 0.5 * (h - l)) for x, l, h, st in pts
+            ok = [(x, 0.5 * (l + h), 0.5 * (h - l)) for x, l, h, st in raw
                   if st == "converged" and l is not None and h is not None]
             f = fit_logistic([o[0] for o in ok], [o[1] for o in ok], [o[2] for o in ok]) \
                 if ok else {"fitted": False, "note": "no converged point"}
@@ -197,14 +206,17 @@ def make_figure(spec, res, out: Path) -> str | None:
     if any(st in ("open_below", "open_above") for pts in series.values() for *_, st in pts):
         lo_, hi_ = ax.get_ylim()
         ax.set_ylim(min(lo_, -0.15), max(hi_, 1.1))     # room for the arrows
-    if pl.get("x_log", span > 20):
+    if logx:
         ax.set_xscale("log")
     ax.set_xlabel(pl.get("x_label", xkey))
     ax.set_ylabel(pl.get("y_label", spec.threshold.key if spec.threshold else pl.get("y", "")))
     if pl.get("title"):
         ax.set_title(pl["title"], fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    if any(st == "inverted" for pts in series.values() for *_, st in pts):
+        ax.text(0.01, 0.01, "x: inverted (high wear at lo, low at hi)", transform=ax.transAxes,
+                fontsize=7, va="bottom")
+    ax.legend(fontsize=7, loc="best", framealpha=0.8)
     fig.tight_layout()
     name = pl.get("file", "figure.png")
     if not isinstance(name, str) or "/" in name or "\\" in name or name.startswith("."):
