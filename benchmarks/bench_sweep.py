@@ -9,7 +9,8 @@ Part ``workers``: a grid of 8 independent, short runs of the coarse asperity sce
 and then 2 worker processes, interleaved over the rounds.  The wall time includes starting the
 cluster (what a user waits for).  Target (issue 16): 2 workers >= 1.7x faster than 1.
 
-Part ``ksection``: one sigma_0 search on the coarse scene (0 to 874 MPa, tol 92 MPa) on 2 idle
+Part ``ksection``: one sigma_0 search on the coarse scene at K_e = 0.043 E, where it has a
+switch inside the bracket (0 to 874 MPa, tol 92 MPa), on 2 idle
 workers, with ``sections = 1`` (bisection: one worker idles) and ``sections = "auto"`` (two
 interior points per round).  Printed: wall time and runs of each.
 
@@ -41,6 +42,7 @@ set = ["scene.sliding_distance=\\"0.25 mm\\""]
 SEARCH = '''
 [sweep]
 recipe = "{recipe}"
+set = ["material.hardening_modulus=\\"8.876 GPa\\""]   # K_e = 0.043 E: a switch inside (0, 0.95 sb)
 [threshold]
 key = "laws.adhesion.stress"
 lo = "0 MPa"
@@ -103,9 +105,49 @@ def part_ksection(rounds: int, tmp: Path) -> None:
           f"k-section/bisection wall time {a / b:.2f}")
 
 
+SYNTH = '''
+[sweep]
+recipe = "{recipe}"
+runner = "sweep_synthetic:run"
+[threshold]
+key = "laws.adhesion.stress"
+lo = "0 MPa"
+hi = "900 MPa"
+tol = "{tol} MPa"
+sections = {sections}
+'''
+
+
+def part_ksection_synthetic(rounds: int, tmp: Path, work_s: float = 2.0) -> None:
+    """The same comparison with runs of a fixed cost (tests/sweep_synthetic.py, switch at
+    400 MPa): the engine's scheduling alone, free of the scene's run-to-run scatter."""
+    import os
+    sys.path.insert(0, str(ROOT / "tests"))
+    os.environ["SWEEP_SYNTHETIC_WORK_S"] = str(work_s)
+    for tol in (92, 20):
+        t = {}
+        for r in range(rounds):
+            for sec in ("1", '"auto"'):
+                p = tmp / f"syn{tol}_{r}.toml"
+                p.write_text(SYNTH.format(recipe=ROOT / "recipes" / "asperity_contact_small.toml",
+                                          tol=tol, sections=sec))
+                o = tmp / f"syn{tol}_{sec.strip(chr(34))}_{r}"
+                t0 = time.perf_counter()
+                res = run_sweep(load_sweep(p), o, workers=2, progress=False, plot=False)
+                dt = time.perf_counter() - t0
+                th = res.thresholds[0]
+                t.setdefault(sec, []).append((dt, th["runs"]))
+                shutil.rmtree(o)
+        b = statistics.median(x[0] for x in t["1"])
+        a = statistics.median(x[0] for x in t['"auto"'])
+        print(f"synthetic runs of {work_s:g} s, tol {tol} MPa of 900: bisection {b:.1f} s "
+              f"({t['1'][0][1]} runs), auto k-section {a:.1f} s ({t[chr(34) + 'auto' + chr(34)][0][1]} "
+              f"runs): k-section/bisection wall time {a / b:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=("workers", "ksection", "all"), default="all")
+    ap.add_argument("--part", choices=("workers", "ksection", "synthetic", "all"), default="all")
     ap.add_argument("--rounds", type=int, default=2)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
@@ -114,6 +156,8 @@ def main() -> None:
             part_workers(a.rounds, tmp)
         if a.part in ("ksection", "all"):
             part_ksection(a.rounds, tmp)
+        if a.part in ("synthetic", "all"):
+            part_ksection_synthetic(a.rounds, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
