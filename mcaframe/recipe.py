@@ -143,17 +143,24 @@ class Recipe:
         return copy.deepcopy(self.data)
 
 
-def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
+def read_toml(path: str | Path, what: str = "recipe") -> dict:
+    """The table of a TOML file (a recipe, a sweep file), or one UserError naming the file."""
     path = Path(path)
     src = str(path)
     if not path.is_file():
-        raise UserError("recipe file not found", file=src, allowed="a path to a .toml recipe")
+        raise UserError(f"{what} file not found", file=src, allowed=f"a path to a .toml {what}")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise UserError(f"not valid TOML: {e}", file=src) from None
     except UnicodeDecodeError:
         raise UserError("not a text (UTF-8) file", file=src) from None
+
+
+def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
+    path = Path(path)
+    src = str(path)
+    data = read_toml(path, "recipe")
     for ov in overrides or []:
         apply_override(data, ov, src)
     _check_sections(data, src)

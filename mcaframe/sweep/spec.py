@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -238,28 +237,24 @@ def _check_key(key: str, where: str, section: str):
                                 "laws.adhesion.stress")
 
 
+def _only(tab: dict, known, src: str, prefix: str, what: str) -> None:
+    bad = sorted(set(tab) - set(known))
+    if bad:
+        raise UserError(f"unknown {what}", file=src, key=f"{prefix}{bad[0]}",
+                        allowed=", ".join(known))
+
+
 def load_sweep(path: str | Path, extra_set: list[str] | None = None) -> SweepSpec:
+    from ..recipe import read_toml
     path = Path(path)
     src = str(path)
-    if not path.is_file():
-        raise UserError("sweep file not found", file=src, allowed="a path to a sweep .toml file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as e:
-        raise UserError(f"not valid TOML: {e}", file=src) from None
-    except UnicodeDecodeError:
-        raise UserError("not a text (UTF-8) file", file=src) from None
-    bad = sorted(set(data) - set(TOP))
-    if bad:
-        raise UserError("unknown section", file=src, key=bad[0], allowed=", ".join(TOP))
+    data = read_toml(path, "sweep")
+    _only(data, TOP, src, "", "section")
     sw = data.get("sweep")
     if not isinstance(sw, dict) or "recipe" not in sw:
         raise UserError("missing key", file=src, key="sweep.recipe",
                         allowed="the base recipe, a path relative to the sweep file")
-    bad = sorted(set(sw) - set(SWEEP_KEYS))
-    if bad:
-        raise UserError("unknown sweep key", file=src, key=f"sweep.{bad[0]}",
-                        allowed=", ".join(SWEEP_KEYS))
+    _only(sw, SWEEP_KEYS, src, "sweep.", "sweep key")
     if not isinstance(sw["recipe"], str):
         raise UserError("must be a path", file=src, key="sweep.recipe", value=sw["recipe"],
                         allowed="a path relative to the sweep file")
@@ -345,10 +340,7 @@ def _threshold(t, src: str) -> ThresholdSpec:
     if not isinstance(t, dict):
         raise UserError("must be a table", file=src, key="threshold",
                         allowed="[threshold] with key, lo, hi, tol")
-    bad = sorted(set(t) - set(THRESHOLD_KEYS))
-    if bad:
-        raise UserError("unknown threshold key", file=src, key=f"threshold.{bad[0]}",
-                        allowed=", ".join(THRESHOLD_KEYS))
+    _only(t, THRESHOLD_KEYS, src, "threshold.", "threshold key")
     for need in ("key", "lo", "hi", "tol"):
         if need not in t:
             raise UserError("missing key", file=src, key=f"threshold.{need}",
