@@ -9,6 +9,11 @@ import math
 import numba as nb
 import numpy as np
 
+from . import _numba_cache as _nbc
+
+# a read-only package and HOME: Numba's cache goes to a private temporary folder (one warning)
+_nbc.install_fallback_locator()
+
 
 @nb.njit(cache=True)
 def find_pairs(x, y, rc, Lx, Ly):

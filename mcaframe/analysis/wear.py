@@ -36,6 +36,11 @@ import numpy as np
 
 from mcaframe.snapshot import BONDED, DRIVEN, FIXED, UNBONDED
 
+from .. import _numba_cache as _nbc
+
+# a read-only package and HOME: Numba's cache goes to a private temporary folder (one warning)
+_nbc.install_fallback_locator()
+
 __all__ = [
     "bonded_components",
     "connected_components",
