@@ -375,3 +375,16 @@ def test_scheduler_address_runs_the_same_sweep(tmp_path, client):
     res = run_sweep(spec, tmp_path / "out", scheduler=client.scheduler.address, progress=False)
     t = res.thresholds[0]
     assert t["status"] == "converged" and t["bracket_low_si"] <= 200e6 < t["bracket_high_si"]
+
+
+@pytest.mark.parametrize("path", sorted(str(p.relative_to(ROOT)) for p in (ROOT / "sweeps").rglob("*.toml")))
+def test_shipped_sweep_files_are_valid(path):
+    """Every shipped sweep file parses, and every one of its points is a valid recipe."""
+    from mcaframe.recipe import load_recipe
+    from mcaframe.sweep.engine import _Engine
+    spec = load_sweep(ROOT / path)
+    eng = type("E", (), {"spec": spec, "points": spec.points(), "parallel_given": False})()
+    values = [None] if spec.threshold is None else [spec.threshold.lo, spec.threshold.hi]
+    for i in range(len(eng.points)):
+        for v in values:
+            load_recipe(spec.recipe, _Engine.overrides(eng, i, v))
