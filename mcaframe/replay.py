@@ -925,7 +925,12 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
         if name not in rb.schema.names:
             return None
         v = rb.column(name)[i]
-        return v.values if v.is_valid else None
+        if not v.is_valid:
+            return None
+        vals = getattr(v, "values", None)
+        if vals is None:     # a column whose type a damaged byte changed (e.g. to a duration)
+            raise TypeError(f"column {name!r} has the type {v.type}, not a list")
+        return vals
 
     bonds = None
     index = 0
@@ -934,6 +939,7 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
     bonds_from = None             # frame number of the last bond row (column "frame")
     for _rid, kind, rb, i in rows:
         crc = None
+        number = None
         try:
             if kind == "b":
                 bi, bj = cell(rb, "bond_i", i), cell(rb, "bond_j", i)
@@ -995,17 +1001,33 @@ def _rrd_frames(rec: Recording) -> Iterator[dict]:
                 obj = json.loads(sj_text)
                 scalars = {k: (None if v is None else float(v)) for k, v in obj.items()
                            if k not in ("step", "time", "event")}
-        except (ValueError, TypeError, KeyError, pa.ArrowException) as e:
-            if crc is not None:
+        except (ValueError, TypeError, KeyError, AttributeError, pa.ArrowException) as e:
+            if kind == "e" and (crc is not None or "crc32" in rb.schema.names):
                 # a frame with a checksum that does not even decode is a damaged frame
+                if number is None:          # it failed before it was counted
+                    recorded += 1
+                    number = recorded - 1
                 rec.damaged_frames.append(number)
+                rec.complete = False
+                continue
+            if kind == "b" and "bonds_crc" in rb.schema.names:
+                # a checksummed bond list that does not decode: no frame is paired with it
+                bonds, bonds_from = None, None
+                rec.damaged_chunks.append({"offset": None, "bytes": 0, "steps": None})
                 rec.complete = False
                 continue
             raise UserError(f"malformed Rerun row ({type(e).__name__}: {e})", file=str(rec.path)) from None
         # the bond network of this frame: the last one logged, when the frame says it is that one
         # (column bonds_frame); after damage without that column it cannot be confirmed
-        bf = cell(rb, "bonds_frame", i)
-        if bf is not None and len(bf) and bf[0].is_valid:
+        bf_bad = False
+        try:
+            bf = cell(rb, "bonds_frame", i)
+        except TypeError:                   # a damaged column: the bonds cannot be confirmed
+            bf, bf_bad = None, True
+            rec.complete = False
+        if bf_bad:
+            frame_bonds = None              # the frame names its bonds, but not readably
+        elif bf is not None and len(bf) and bf[0].is_valid:
             frame_bonds = bonds if bonds_from == int(bf[0].as_py()) else None
         else:
             frame_bonds = None if rec.damaged_chunks else bonds
