@@ -830,12 +830,7 @@ class OutputFolder:
                 pass
 
     def _rm_created(self) -> None:
-        if self._lock is not None:
-            try:
-                self._lock.release()
-            except Exception:
-                pass
-            self._lock = None
+        self.close()
         try:
             (self.path / LOCK).unlink()
         except OSError:
