@@ -129,6 +129,12 @@ def kernel_is_compiled(kernel) -> bool | None:
     cache = getattr(kernel, "_cache", None)
     if cache is None or type(cache).__name__ == "NullCache":
         return False                       # compiled in memory (no disk cache for this kernel)
+    # the index file where Numba's locator put it: beside the module ("__pycache__") or under
+    # $NUMBA_CACHE_DIR; the private attribute is read defensively, with the default place as
+    # the fallback
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    if index is not None:
+        return Path(index).is_file()
     folder = path.parent / "__pycache__"
     return any(folder.glob(f"{path.stem}.{py.__name__}-*.nbi"))
 
