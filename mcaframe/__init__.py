@@ -13,6 +13,12 @@ See :mod:`mcaframe.api`.
 """
 __version__ = "0.1.0"
 
+# threads that wait at a barrier sleep instead of spinning (unless the user chose otherwise):
+# set before Numba's OpenMP runtime starts, see mcaframe.threads
+from .threads import default_wait_policy as _wait_policy  # noqa: E402
+
+_wait_policy()
+
 __all__ = ["__version__", "load", "open_recording", "Simulation"]
 
 

@@ -61,7 +61,7 @@ RUN_KEYS = {
                                    "1.6e7 element-steps/s)", default=1e12, lo=0.0, lo_open=True),
 }
 # precision: storage of the element and pair state (arithmetic inside the kernel is float64)
-RUN_FLAGS = {"parallel": (True, False), "plane": ("strain", "stress"),
+RUN_FLAGS = {"parallel": ("auto", True, False), "plane": ("strain", "stress"),
              "precision": ("float64", "float32")}
 
 
@@ -127,7 +127,7 @@ class Recipe:
             raise UserError("unknown run key", file=self.source, key=f"run.{unknown[0]}",
                             value=tab[unknown[0]], allowed=", ".join(list(RUN_KEYS) + list(RUN_FLAGS)))
         out = {name: self.quantity("run", p) for name, p in RUN_KEYS.items()}
-        defaults = {"parallel": True, "plane": "strain", "precision": "float64"}
+        defaults = {"parallel": "auto", "plane": "strain", "precision": "float64"}
         for name, allowed in RUN_FLAGS.items():
             v = tab.get(name, defaults[name])
             # (type check: 1 == True in Python, and TOML spells booleans true / false)

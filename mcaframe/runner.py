@@ -40,6 +40,7 @@ import numpy as np
 
 from . import __version__
 from . import layout as L
+from . import threads
 from .errors import RunInterrupted, UserError
 from .integrator import Integrator
 from .progress import Progress, compile_kernel  # noqa: F401 (Progress: moved to progress.py)
@@ -125,10 +126,12 @@ def _mean_stress_iterations(recipe: Recipe, system, opts: dict) -> int:
     return n
 
 
-def build(recipe: Recipe):
-    """Resolve a recipe into (scene, integrator, run options) without running anything."""
+def build(recipe: Recipe, threads_of: dict | None = None):
+    """Resolve a recipe into (scene, integrator, run options) without running anything.
+    ``threads_of``: the thread choice of the run being continued (a checkpoint's ``threads``),
+    kept so that a resumed run steps like the run it continues."""
     with _blame_overrides(recipe):
-        return _build(recipe)
+        return _build(recipe, threads_of)
 
 
 class _blame_overrides:
@@ -155,7 +158,7 @@ class _blame_overrides:
         raise new from None
 
 
-def _build(recipe: Recipe):
+def _build(recipe: Recipe, threads_of: dict | None = None):
     material = recipe.material()
     scene_tab = recipe.section("scene")
     stype = scene_tab.get("type")
@@ -181,13 +184,17 @@ def _build(recipe: Recipe):
                         key="scene.element_size", value=scene_tab.get("element_size"),
                         allowed="a larger element size or a smaller scene") from None
     opts["mean_stress_iterations"] = _mean_stress_iterations(recipe, system, opts)
-    if opts["threads"]:
-        numba.set_num_threads(max(1, min(int(opts["threads"]), numba.config.NUMBA_NUM_THREADS)))
+    choice = threads.resumed(threads_of) or threads.choose(opts["parallel"],
+                                                           int(opts["threads"]), system.n)
+    opts["parallel"], opts["parallel_reason"] = choice.parallel, choice.reason
+    if choice.parallel:
+        numba.set_num_threads(choice.threads)
     iopts = dict(dt=opts["dt"], dt_factor=opts["dt_factor"], damping=opts["damping"],
                  drag=opts["drag"], mean_stress_iterations=int(opts["mean_stress_iterations"]),
-                 parallel=bool(opts["parallel"]), source=recipe.source)
+                 parallel=choice.parallel, source=recipe.source)
     iopts.update(scene.integrator_options())
     integ = Integrator(system, model, **iopts)
+    integ.thread_choice = choice
     return scene, integ, opts
 
 
@@ -312,7 +319,7 @@ def _run_recipe(recipe, out_dir, *, progress, quiet, resume, force, guard) -> di
     # mistake leaves nothing behind (no empty --out)
     with _blame_overrides(recipe):
         est = check_size(recipe)
-        scene, integ, opts = build(recipe)
+        scene, integ, opts = build(recipe, (ck_meta or {}).get("threads"))
         nsteps = scene.total_steps(integ)
         check_steps(recipe, scene, integ, nsteps, opts)
         every = int(opts["output_every"]) or scene.output_every(integ, nsteps)
@@ -530,6 +537,7 @@ def _run(recipe, scene, integ, opts, nsteps, every, cad, recs, rows, folder, *, 
                       "wall_time_s": wall, "total_time_s": time.perf_counter() - t_start,
                       "element_steps_per_s": integ.sys.n * done / max(wall, 1e-9),
                       "threads": numba.get_num_threads() if opts["parallel"] else 1,
+                      "parallel_reason": opts.get("parallel_reason"),
                       "compile_time_s": t_c,
                       "resumed_from": str(resume) if resume else None,
                       "run_id": folder.run_id,
@@ -1106,6 +1114,9 @@ def write_run_checkpoint(path: Path, recipe: Recipe, scene, integ, *, rows: list
     if g is not None:
         groups["load_curve"] = g
     extra = {"run_id": run_id} if run_id else {}
+    choice = getattr(integ, "thread_choice", None)
+    if choice is not None:
+        extra["threads"] = {"parallel": choice.parallel, "threads": choice.threads}
     if status:
         extra["run_status"] = status      # "running" (periodic), or how the run ended (final)
     fg, fmeta = _frames_to_groups(scene)
