@@ -40,7 +40,7 @@ import numpy as np
 
 from . import __version__
 from . import layout as L
-from . import threads
+from . import threads, validity
 from .errors import RunInterrupted, UserError
 from .integrator import Integrator
 from .progress import Progress, compile_kernel  # noqa: F401 (Progress: moved to progress.py)
@@ -183,6 +183,7 @@ def _build(recipe: Recipe, threads_of: dict | None = None):
         raise UserError("not enough memory to build the scene", file=recipe.where("scene.element_size"),
                         key="scene.element_size", value=scene_tab.get("element_size"),
                         allowed="a larger element size or a smaller scene") from None
+    validity.check(recipe, system, model)
     opts["mean_stress_iterations"] = _mean_stress_iterations(recipe, system, opts)
     choice = threads.resumed(threads_of) or threads.choose(opts["parallel"],
                                                            int(opts["threads"]), system.n)

@@ -39,9 +39,8 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-# below this many elements two threads are not faster than one on an idle 2-core machine
-# (benchmarks/bench_threads.py, 2026-12-17: serial/parallel element-steps per second
-# crossed between 4.9k and 9.8k elements; see benchmarks/README.md)
+# below this many elements two threads do not pay on the 2-core development machine: see
+# benchmarks/bench_threads.py and benchmarks/README.md for the measurement behind the value
 CROSSOVER_ELEMENTS = 8000
 PROBE_S = 0.2          # how long the CPU use of the machine is sampled
 BUSY_FRACTION = 0.5    # a core used more than half by others is not free
