@@ -185,6 +185,7 @@ def _build(recipe: Recipe, threads_of: dict | None = None):
                         allowed="a larger element size or a smaller scene") from None
     validity.check(recipe, system, model)
     opts["mean_stress_iterations"] = _mean_stress_iterations(recipe, system, opts)
+    asked = opts["parallel"]
     choice = threads.resumed(threads_of) or threads.choose(opts["parallel"],
                                                            int(opts["threads"]), system.n)
     opts["parallel"], opts["parallel_reason"] = choice.parallel, choice.reason
@@ -195,8 +196,24 @@ def _build(recipe: Recipe, threads_of: dict | None = None):
                  parallel=choice.parallel, source=recipe.source)
     iopts.update(scene.integrator_options())
     integ = Integrator(system, model, **iopts)
+    if choice.parallel and asked == "auto" and threads.resumed(threads_of) is None:
+        choice = _earns_its_compile(choice, scene, integ, model)
+        if not choice.parallel:
+            opts["parallel"], opts["parallel_reason"] = False, choice.reason
+            integ = Integrator(system, model, **{**iopts, "parallel": False})
     integ.thread_choice = choice
     return scene, integ, opts
+
+
+def _earns_its_compile(choice, scene, integ, model):
+    """threads.earns_its_compile for this run: its element-steps, and whether the parallel and
+    serial kernels of its laws are in the disk cache."""
+    from .progress import _expected_compile_s, kernel_is_compiled
+    serial = model.kernel(parallel=False, uniform=integ.uniform)
+    work = float(integ.sys.n) * float(scene.total_steps(integ))
+    return threads.earns_its_compile(choice, work, kernel_is_compiled(integ.kernel),
+                                     _expected_compile_s("parallel"), _expected_compile_s("serial"),
+                                     kernel_is_compiled(serial))
 
 
 def _atomic_json(path: Path, data: dict):

@@ -17,7 +17,14 @@ measures both for your machine).
 3. serial when fewer than two CPUs are free, or when the scene has fewer than
    :data:`CROSSOVER_ELEMENTS` elements (below it two threads are not faster than one on an
    idle machine, measured by ``benchmarks/bench_threads.py``), else the parallel kernel on the
-   free CPUs.
+   free CPUs;
+4. but serial when the parallel kernel is not compiled yet (no disk cache for this law
+   combination) and the run is too short to earn its compile back: the stepping time saved,
+   ``N steps / SERIAL_RATE x (1 - 1 / (SPEEDUP_PER_THREAD x threads))``, against the parallel
+   compile time last measured on this machine (``progress``; 55-90 s on 2 cores) less the
+   serial one.  The paper's main job (2958 elements, 66k steps) saves about 8 s, so its first
+   run is serial (ready to step after the ~10 s serial compile instead of ~90 s); a run long
+   enough to pay compiles the parallel kernel, and every later run finds it cached.
 
 Waiting threads sleep.  Numba's threading layer here is OpenMP (GNU libgomp), whose threads
 spin at a barrier for a while before they sleep.  A spinning thread holds a core that the
@@ -39,9 +46,15 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-# below this many elements two threads do not pay on the 2-core development machine: see
-# benchmarks/bench_threads.py and benchmarks/README.md for the measurement behind the value
-CROSSOVER_ELEMENTS = 8000
+# below this many elements two threads do not pay on an idle 2-core machine: no gain at 768
+# elements (the small asperity recipe, issue 19), 1.7x at 2958 (the paper's scene,
+# benchmarks/bench_scene.py, 2026-12-14); benchmarks/bench_threads.py measures the curve
+CROSSOVER_ELEMENTS = 1500
+# the one-off compile of the parallel kernel is paid only where the run saves more than it costs:
+# element-steps per second of the serial kernel on the paper's scene, and the 2-thread speed-up
+# (bench_scene.py, 2026-12-14: 9.5e6 and 1.7x), scaled per extra thread
+SERIAL_RATE = 9.5e6
+SPEEDUP_PER_THREAD = 0.85
 PROBE_S = 0.2          # how long the CPU use of the machine is sampled
 BUSY_FRACTION = 0.5    # a core used more than half by others is not free
 
@@ -134,3 +147,18 @@ def resumed(saved, pool: int | None = None) -> ThreadChoice | None:
     if not 1 <= n <= pool:
         return None
     return ThreadChoice(True, n, f"as the run it continues: {n} thread(s)")
+
+
+def earns_its_compile(choice: ThreadChoice, element_steps: float, cached: bool | None,
+                      compile_parallel_s: float, compile_serial_s: float,
+                      serial_cached: bool | None) -> ThreadChoice:
+    """Rule 4 above: ``choice`` (parallel) kept, or serial with the reason."""
+    if not choice.parallel or cached:
+        return choice
+    saved = element_steps / SERIAL_RATE * (1.0 - 1.0 / (SPEEDUP_PER_THREAD * choice.threads))
+    extra = compile_parallel_s - (0.0 if serial_cached else compile_serial_s)
+    if saved >= extra:
+        return choice
+    return ThreadChoice(False, 1, f"auto: serial (the parallel kernel is not compiled yet; "
+                                  f"{choice.threads} threads would save about {saved:.0f} s of "
+                                  f"stepping, its compile costs about {extra:.0f} s more)")
