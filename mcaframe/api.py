@@ -267,7 +267,7 @@ def load(recipe: str | Path | Mapping | Recipe, overrides: Mapping[str, Any] | N
 def open_recording(path: str | Path):
     """Open a recording (.mcap or .rrd) for reading: ``rec.frames()`` yields each frame as a
     dict (``index``, ``step``, ``time``, ``event``, ``fields`` of float32 arrays, ``scalars``,
-    ``bonds``).  See :mod:`mcaframe.replay`; ``mcaframe.replay.snapshot_from_frame`` turns a
+    ``bonds``).  See :mod:`mcaframe.recording`; ``mcaframe.snapshot.snapshot_from_frame`` turns a
     frame into a Snapshot."""
-    from .replay import open_recording as _open
+    from .recording import open_recording as _open
     return _open(path)

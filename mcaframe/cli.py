@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
+import pathlib
 import sys
 
 from .errors import UserError
+from .progress import say
 
 
 def _cmd_run(args) -> int:
@@ -114,6 +117,130 @@ def _cmd_scenes(args) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------------------------
+# mcaframe replay / convert: reading recordings without the solver
+# --------------------------------------------------------------------------------------------
+def _cmd_replay(args) -> int:
+    """``mcaframe replay FILE``: the summary, then the requested PNGs / movie / export."""
+    if (rc := _replay_export_many(args)) is not None:     # extxyz / vtu, several frames
+        return rc
+    if args.export is not None and args.format is None:
+        args.format = "npz"
+    if args.export is None and (args.format is not None or args.output is not None):
+        raise UserError("--format and --output go with --export N", key="--export")
+    from .recording import parse_frames
+    from .recording_summary import summary
+    text, rec = summary(args.file)
+    # check the requests against the file before printing anything
+    n = rec.n_frames or 0
+    if (args.png is not None or args.movie is not None) and rec.last_frame is not None \
+            and args.field not in rec.last_frame["fields"]:
+        raise UserError("unknown field", key="--field", value=args.field,
+                        allowed=", ".join(rec.last_frame["fields"]))
+    if args.png is not None:
+        if n == 0:
+            raise UserError("the recording has no readable frame to render", file=str(rec.path))
+        parse_frames(args.png, n)
+    if args.export is not None and not -n <= args.export < n:
+        raise UserError("frame index out of range", key="--export", value=args.export,
+                        allowed=f"-{n}..{n - 1} ({n} frames)" if n else "none (the recording has no frame)")
+    if args.movie is not None:
+        from .render import check_movie_path
+        check_movie_path(pathlib.Path(args.movie))
+    print(text)                                 # the summary is the command's product: stdout
+    if args.png is not None:
+        from .render import render_pngs
+        for p in render_pngs(args.file, args.png, args.field, args.outdir, bonds=not args.no_bonds):
+            print(f"wrote {p}")
+    if args.movie is not None:
+        from .render import render_movie
+        say(f"rendering {args.movie} ...")
+        k = render_movie(args.file, args.movie, args.field, fps=args.fps, stride=args.stride,
+                         bonds=not args.no_bonds)
+        print(f"wrote {args.movie} ({k} frames)")
+    if args.export is not None:
+        from .export import export_frame
+        p = export_frame(args.file, args.export, args.format, args.output)
+        print(f"wrote {p}")
+    return 0
+
+
+def _replay_export_many(args) -> int | None:
+    """``--format extxyz|vtu`` or ``--export all|LIST`` (several frames, :mod:`mcaframe.export`)
+    are done here (returns the exit code, prints only the files written); otherwise
+    ``args.export`` is made the integer the CSV/NPZ export expects and None is returned."""
+    from .export import FORMATS, export_recording
+    spec = args.export
+    if spec is None:
+        return None
+    fmt = args.format
+    is_int = str(spec).strip().lstrip("-").isdigit()
+    if fmt in FORMATS or not is_int:
+        if fmt not in FORMATS:
+            raise UserError("several frames go to extxyz or vtu", key="--format", value=fmt,
+                            allowed="extxyz, vtu (csv and npz take one frame: --export N)")
+        if any(getattr(args, k, None) is not None for k in ("png", "movie")):
+            raise UserError("--export extxyz/vtu goes alone", key="--export",
+                            allowed="run --png / --movie separately")
+        paths = export_recording(args.file, spec, fmt, args.output)
+        if fmt == "vtu":
+            print(f"wrote {paths[0]} ({len(paths) - 1} .vtu files in {paths[1].parent})")
+        else:
+            print(f"wrote {paths[0]}")
+        return 0
+    args.export = int(spec)
+    return None
+
+
+def _cmd_convert(args) -> int:
+    """``mcaframe convert SRC DST``."""
+    from .convert import convert
+    rec = convert(args.src, args.dst, color_by=args.color_by)
+    print(f"wrote {args.dst} ({rec.n_frames} frames from {args.src})")
+    if rec.notice:
+        say(rec.notice, logging.WARNING)
+    return 0
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _add_replay_commands(sub) -> None:
+    from .recorders.base import ELEMENT_FIELDS
+
+    p = sub.add_parser("replay", help="summarise / render / export a recording (.mcap or .rrd)",
+                       description="Read a recording without the solver: print a summary, "
+                                   "render frames, a movie, or export one frame.")
+    p.add_argument("file", help="recording (.mcap or .rrd)")
+    p.add_argument("--png", metavar="FRAMES", help="render frames to PNG: 'all', '0,-1', '0:50:5'")
+    p.add_argument("--field", default="eps_p", help=f"colour field (default eps_p; e.g. {', '.join(ELEMENT_FIELDS[2:])})")
+    p.add_argument("--movie", metavar="OUT", help="render the run to OUT.gif (or OUT.mp4 with imageio-ffmpeg)")
+    p.add_argument("--fps", type=float, default=10.0, help="movie frames per second (default 10)")
+    p.add_argument("--stride", type=_int, default=1, help="movie: every K-th frame (default 1)")
+    p.add_argument("--export", metavar="N|all|LIST", help="write frame N (negative: from the end); "
+                   "with --format extxyz/vtu also 'all', '0,-1' or '0:100:10' (mcaframe/export.py)")
+    p.add_argument("--format", choices=("csv", "npz", "extxyz", "vtu"), default=None,
+                   help="export format: csv, npz (one frame; default npz), extxyz (OVITO, ASE), vtu (ParaView)")
+    p.add_argument("-o", "--output", help="export file (default <stem>_frameNNNNN.<format>)")
+    p.add_argument("--outdir", help="PNG directory (default: next to FILE)")
+    p.add_argument("--no-bonds", action="store_true", help="do not draw the bond network")
+    p.set_defaults(func=_cmd_replay)
+
+    c = sub.add_parser("convert", help="convert an MCAP recording to Rerun (.rrd), or "
+                                       "rewrite a truncated one as a complete .mcap",
+                       description="Convert run.mcap to run.rrd (all frames, bonds, scalars); "
+                                   "with an .mcap output, rewrite (recover) the recording as "
+                                   "a complete, indexed MCAP file.")
+    c.add_argument("src", help="input .mcap")
+    c.add_argument("dst", help="output .rrd (Rerun) or .mcap (recovered copy)")
+    c.add_argument("--color-by", default="eps_p", choices=ELEMENT_FIELDS, help="point colour field")
+    c.set_defaults(func=_cmd_convert)
+
+
 def main(argv=None) -> int:
     from . import __version__
     ap = argparse.ArgumentParser(prog="mcaframe", description="mcaframe: movable cellular "
@@ -163,11 +290,7 @@ def main(argv=None) -> int:
     w.set_defaults(func=_cmd_sweep)
     sub.add_parser("laws", help="list the available laws and their parameters").set_defaults(func=_cmd_laws)
     sub.add_parser("scenes", help="list the available scenes and their keys").set_defaults(func=_cmd_scenes)
-    try:
-        from . import replay
-        replay.add_commands(sub)
-    except ImportError:
-        pass
+    _add_replay_commands(sub)
     args = ap.parse_args(argv)
     from .progress import setup_logging
     setup_logging(args.verbose, args.log_quiet or bool(getattr(args, "quiet", False)))

@@ -1,4 +1,5 @@
-"""Export a recording to the files OVITO, ASE and ParaView open: extended XYZ and VTU.
+"""Export a recording: to the files OVITO, ASE and ParaView open (extended XYZ and VTU, any
+frames), or one frame as CSV or NPZ (:func:`export_frame`).
 
 ``mcaframe replay run.mcap --export all --format extxyz`` (or ``--export 0,-1``, ``--export
 0:100:10``, ``--format vtu``)::
@@ -30,6 +31,9 @@ with 9 significant digits, so they read back bit-exactly; no library is needed t
 (``meshio``, the ``[export]`` extra, reads it back and converts it further).
 
 Positions are as recorded (not wrapped into the periodic box).
+
+**CSV / NPZ** (``--export N --format csv|npz``, one frame): CSV has one column per field, 9
+significant digits (float32-exact); NPZ the float32 arrays with ``step``, ``time`` and ``bonds``.
 """
 from __future__ import annotations
 
@@ -41,8 +45,9 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .errors import UserError
+from .recording import open_recording, parse_frames, recording_box
 
-__all__ = ["export_recording", "write_extxyz_frame", "write_vtu", "FORMATS"]
+__all__ = ["export_recording", "export_frame", "write_extxyz_frame", "write_vtu", "FORMATS"]
 
 log = logging.getLogger("mcaframe")
 
@@ -51,32 +56,8 @@ _INT_FIELDS = ("body", "fragment")
 
 
 # --------------------------------------------------------------------------------------------
-# the periodic box of a recording
+# the cell: the periodic box (mcaframe.recording.recording_box) or the elements' extent
 # --------------------------------------------------------------------------------------------
-def recording_box(rec) -> tuple[float, float]:
-    """The periodic lengths (Lx, Ly; 0 = not periodic) of the scene a recording was made of,
-    rebuilt from the recipe stored in the file (no kernel is compiled).  (0, 0) when the
-    recording holds no recipe or the scene cannot be rebuilt here (e.g. a plugin is missing)."""
-    recipe = rec.run_info.get("recipe")
-    if not isinstance(recipe, dict):
-        return 0.0, 0.0
-    try:
-        from .model import build_model
-        from .recipe import Recipe
-        from .registry import scenes
-
-        r = Recipe(recipe, source=f"{rec.path} (recipe)")
-        material = r.material()
-        model = build_model(r.section("laws"), material, source=r.source)
-        scene = scenes()[r.section("scene")["type"]](r, material, model)
-        box = scene.build().box
-        return float(box[0]), float(box[1])
-    except Exception as e:  # noqa: BLE001 -- the export works without the box, non-periodic
-        log.warning("the periodic box could not be rebuilt from the recording's recipe (%s); "
-                    "exporting as non-periodic", e)
-        return 0.0, 0.0
-
-
 def _cell(frames: list[dict], box, thickness: float):
     """(origin (3,), lattice (3, 3), pbc (3,)) covering the frames."""
     origin = np.zeros(3)
@@ -233,13 +214,11 @@ def _write_pvd(path: pathlib.Path, entries: list[tuple[float, pathlib.Path]]) ->
 def _select(rec, spec) -> list[dict]:
     """The frames named by ``spec`` ('all', '0,-1', '0:50:5', an int), in file order; a frame
     without bonds of its own gets the bonds last recorded before it."""
-    from .replay import _parse_frames
-
     frames = list(rec.frames())
     n = len(frames)
     if n == 0:
         raise UserError("the recording has no readable frame to export", file=str(rec.path))
-    keep = _parse_frames(str(spec), n)
+    keep = parse_frames(str(spec), n)
     if not keep:
         raise UserError("no frame selected", key="--export", value=spec,
                         allowed=f"'all', indices in -{n}..{n - 1}, or slices like '0:10:2'")
@@ -257,8 +236,6 @@ def _select(rec, spec) -> list[dict]:
 def export_recording(path, frames="all", fmt: str = "extxyz", output=None) -> list[pathlib.Path]:
     """Write the selected frames of a recording (.mcap or .rrd) as extended XYZ (one file) or
     VTU (one file per frame and a .pvd).  Returns the paths written (the .pvd first)."""
-    from .replay import open_recording
-
     if fmt not in FORMATS:
         raise UserError("unknown export format", key="--format", value=fmt,
                         allowed=", ".join(FORMATS + ("csv", "npz")))
@@ -298,27 +275,50 @@ def export_recording(path, frames="all", fmt: str = "extxyz", output=None) -> li
                         allowed="a file in a folder that exists or can be created") from None
 
 
-def handle_replay_args(args) -> int | None:
-    """The ``mcaframe replay`` hook: ``--format extxyz|vtu`` or ``--export all|LIST`` are done
-    here (returns the exit code, prints only the files written); otherwise ``args.export`` is
-    made the integer the CSV/NPZ export expects and None is returned."""
-    spec = args.export
-    if spec is None:
-        return None
-    fmt = args.format
-    is_int = str(spec).strip().lstrip("-").isdigit()
-    if fmt in FORMATS or not is_int:
-        if fmt not in FORMATS:
-            raise UserError("several frames go to extxyz or vtu", key="--format", value=fmt,
-                            allowed="extxyz, vtu (csv and npz take one frame: --export N)")
-        if any(getattr(args, k, None) is not None for k in ("png", "movie")):
-            raise UserError("--export extxyz/vtu goes alone", key="--export",
-                            allowed="run --png / --movie separately")
-        paths = export_recording(args.file, spec, fmt, args.output)
-        if fmt == "vtu":
-            print(f"wrote {paths[0]} ({len(paths) - 1} .vtu files in {paths[1].parent})")
-        else:
-            print(f"wrote {paths[0]}")
-        return 0
-    args.export = int(spec)
-    return None
+# --------------------------------------------------------------------------------------------
+# one frame as CSV or NPZ
+# --------------------------------------------------------------------------------------------
+def export_frame(path, index: int, fmt: str = "npz", output=None) -> pathlib.Path:
+    """Write frame ``index`` (negative: from the end) of a recording as CSV (one column per field,
+    9 significant digits: float32-exact) or NPZ (float32 arrays + step, time, bonds)."""
+    if fmt not in ("csv", "npz"):
+        raise UserError("unknown export format", key="--format", value=fmt, allowed="csv, npz")
+    rec = open_recording(path)
+    fr = None
+    if index >= 0:
+        for f in rec.frames():
+            if f["index"] == index:
+                fr = f
+                break
+        if fr is None:
+            n = rec.n_frames
+    else:
+        from collections import deque
+
+        keep = deque(rec.frames(), maxlen=-index)
+        n = rec.n_frames
+        if len(keep) == -index:
+            fr = keep[0]
+    if fr is None:
+        raise UserError("frame index out of range", key="--export", value=index,
+                        allowed=f"-{n}..{n - 1} ({n} frames)" if n else "none (the recording has no frame)")
+    out = pathlib.Path(output) if output else rec.path.parent / f"{rec.path.stem}_frame{fr['index']:05d}.{fmt}"
+    names = list(fr["fields"])
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot write the export ({e.strerror})", key="-o", value=str(out),
+                        allowed="a file in a folder that exists or can be created") from None
+    if fmt == "csv":
+        table = np.stack([fr["fields"][k].astype(np.float64) for k in names], axis=1)
+        fmts = ["%.9g" if np.issubdtype(fr["fields"][k].dtype, np.floating) else "%d" for k in names]
+        np.savetxt(out, table, fmt=fmts, delimiter=",", header=",".join(names), comments="")
+    else:
+        extra = {"step": np.int64(fr["step"]), "time": np.float64(fr["time"])}
+        if fr["bonds"] is not None:
+            extra["bonds"] = fr["bonds"]
+        clash = set(names) & set(extra)
+        if clash:
+            raise UserError("cannot export: field names clash with step/time/bonds", value=sorted(clash))
+        np.savez(out, **fr["fields"], **extra)
+    return out

@@ -226,11 +226,19 @@ class _StderrHandler(logging.StreamHandler):
         pass
 
 
-def _say(text: str, stream) -> None:
+def say(text: str, level: int = logging.INFO, stream=None) -> None:
+    """A message for the user on stderr (never stdout, which carries only results): through the
+    ``mcaframe`` logger once the command line has set it up (:func:`setup_logging`: ``-q``
+    keeps only warnings and errors), else straight to ``stream`` (default stderr), so that a
+    library caller sees it even where a root handler (pytest's, a notebook's) would take it."""
     if log.handlers:
-        log.info(text)
+        log.log(level, text)
     else:
-        print(text, file=stream, flush=True)
+        print(text, file=stream if stream is not None else sys.stderr, flush=True)
+
+
+def _say(text: str, stream) -> None:
+    say(text, stream=stream)
 
 
 def _value_text(v) -> str | None:

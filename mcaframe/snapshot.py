@@ -20,10 +20,14 @@ Element fields (length N):
 Pair fields (length P; one row per pair, both halves in the row):
     pi, pj   (P,)   int32    element indices
     state    (P,)   int8     0 = not interacting, 1 = bonded, 2 = unbonded (contact)
+
+A recording read back gives :class:`Frame` dicts (float32 fields as recorded);
+:func:`snapshot_from_frame` turns one into a :class:`Snapshot`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
@@ -49,3 +53,56 @@ class Snapshot:
         """(B, 2) int32 element index pairs of the intact (bonded) pairs."""
         m = self.pairs["state"] == BONDED
         return np.stack([self.pairs["pi"][m], self.pairs["pj"][m]], axis=1).astype(np.int32)
+
+
+class Frame(TypedDict):
+    """One frame read back from a recording (what the readers in :mod:`mcaframe.recorders`
+    yield; a plain dict at run time).
+
+    index   int     position in the file (0, 1, ...), counting the frames read
+    step    int     step number
+    time    float   simulated time [s] (float64, exact; NaN where the file does not say)
+    event   str     "cadence", "bond_break" or "final"
+    fields  dict    element field name -> (N,) array, float32 as recorded (``x``, ``y``, ...)
+    scalars dict    the snapshot's scalars (float or None)
+    bonds   array   (B, 2) int32 bonded pairs last recorded, or None (not known here)
+    """
+    index: int
+    step: int
+    time: float
+    event: str
+    fields: dict[str, np.ndarray]
+    scalars: dict[str, float | None]
+    bonds: np.ndarray | None
+
+
+def make_frame(index, step, time, event, fields, scalars, bonds) -> Frame:
+    return {"index": int(index), "step": int(step), "time": float(time), "event": str(event),
+            "fields": fields, "scalars": scalars, "bonds": bonds}
+
+
+def snapshot_from_frame(frame: Frame, bonds: np.ndarray | None = None,
+                        box: tuple[float, float] = (0.0, 0.0)) -> Snapshot:
+    """A :class:`Snapshot` holding what a recorded frame holds: element fields ``x``, ``v``,
+    ``theta``, ``omega``, ``radius``, ``eps_p``, ``seq``, ``sm`` (float64 from the float32
+    values), ``body`` (int32), ``fragment`` (int8) and the bonded pairs as ``pairs`` with
+    ``state = BONDED``.  Fields a recording lacks are absent (not invented)."""
+    import math
+
+    f = frame["fields"]
+    el: dict[str, np.ndarray] = {"x": np.stack([f["x"], f["y"]], axis=1).astype(np.float64)}
+    if "vx" in f and "vy" in f:
+        el["v"] = np.stack([f["vx"], f["vy"]], axis=1).astype(np.float64)
+    for k in ("theta", "omega", "radius", "eps_p", "seq", "sm"):
+        if k in f:
+            el[k] = f[k].astype(np.float64)
+    if "body" in f:
+        el["body"] = f["body"].astype(np.int32)
+    if "fragment" in f:
+        el["fragment"] = f["fragment"].astype(np.int8)
+    b = frame.get("bonds") if bonds is None else bonds
+    b = np.zeros((0, 2), np.int32) if b is None else np.asarray(b, np.int32)
+    pairs = {"pi": b[:, 0].copy(), "pj": b[:, 1].copy(), "state": np.full(len(b), BONDED, np.int8)}
+    scalars = {k: (math.nan if v is None else v) for k, v in frame.get("scalars", {}).items()}
+    return Snapshot(step=frame["step"], time=frame["time"], elements=el, pairs=pairs,
+                    scalars=scalars, box=box, event=frame.get("event", "cadence"))

@@ -20,6 +20,7 @@ from mcaframe import replay
 from mcaframe.errors import UserError
 from mcaframe.recorders.mcap_recorder import McapRecorder
 from mcaframe.recorders.rerun_recorder import RerunRecorder
+from mcaframe.recorders.rrd_messages import rrd_arrow_msg
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -120,7 +121,7 @@ def test_lost_rrd_messages_name_the_lost_frames_and_drop_unconfirmed_bonds(tmp_p
     for off, k, ln in _messages(data):
         if k != 2:
             continue
-        c = replay._rrd_arrow_msg(data[off + 16:off + 16 + ln])
+        c = rrd_arrow_msg(data[off + 16:off + 16 + ln])
         chunks.append((off, ln, c.entity_path, c.is_static))
     el = [c for c in chunks if c[2] == "/elements" and not c[3]]
     bo = [c for c in chunks if c[2] == "/bonds"]

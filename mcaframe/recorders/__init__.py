@@ -8,7 +8,8 @@
 * :func:`~mcaframe.recorders.checkpoint.write_checkpoint` /
   :func:`~mcaframe.recorders.checkpoint.read_checkpoint` -- atomic HDF5 checkpoints.
 
-Reading recordings back is :mod:`mcaframe.replay` (``read_frames``, ``open_recording``).
+Reading recordings back: :mod:`mcaframe.recording` (``read_frames``, ``open_recording``), with
+the readers beside the writers (``mcap_reader``, ``rrd_reader``).
 The recorder classes are imported lazily, so importing this package does not load rerun.
 """
 from __future__ import annotations

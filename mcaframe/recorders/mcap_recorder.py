@@ -30,7 +30,7 @@ next ``write``/``flush``/``close``.
 Crash behaviour: zstd chunks hold at most ``chunk_bytes`` (1 MiB) of messages (a single larger
 message gets a chunk of its own); the open chunk is closed and the file buffer flushed at least
 every ``flush_seconds`` (1 s) of wall time, also when no further frame comes, so after ``kill -9``
-the file reads (by streaming, see :mod:`mcaframe.replay`) up to the last closed chunk: everything
+the file reads (by streaming, see :mod:`mcaframe.recorders.mcap_reader`) up to the last closed chunk: everything
 older than about ``flush_seconds``, minus frames still queued.  ``fsync = true`` also fsyncs at
 each flush (power loss).  Such a file has no summary/index: ``mcap.reader.make_reader`` raises
 on it (and tools that need the index may refuse it); ``mcaframe replay`` reads it directly, and

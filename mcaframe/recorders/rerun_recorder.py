@@ -18,7 +18,7 @@ Recording property ``mcaframe``: recipe, versions, thickness, density, dt and op
 Crash behaviour: ``rec.flush()`` runs at least every ``flush_seconds`` (1 s) of wall time (a small
 thread also flushes when no further frame comes), so after ``kill -9`` everything logged more than
 about ``flush_seconds`` earlier is on disk; the file then has no footer and may end in a
-torn message, which :mod:`mcaframe.replay` cuts off before reading.
+torn message, which :mod:`mcaframe.recorders.rrd_messages` cuts off before reading.
 """
 from __future__ import annotations
 
