@@ -79,7 +79,7 @@ def test_a_second_run_into_a_locked_folder_exits_2_naming_the_holder(tmp_path, c
     holder = runner.OutputFolder(tmp_path)
     holder.open()
     try:
-        holder.start(resume=False, recipe=None)
+        holder.start(resume=False)
         before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
         assert run(tmp_path) == 2
         line = one_error_line(capsys)
@@ -225,7 +225,8 @@ def test_ctrl_c_during_the_kernel_compile_exits_130_with_one_line(tmp_path, monk
     def interrupted(integ, quiet):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "compile_kernel", interrupted)
+    from mcaframe import run_loop
+    monkeypatch.setattr(run_loop, "compile_kernel", interrupted)
     out = tmp_path / "new"
     assert run(out) == 130
     line = one_error_line(capsys)
@@ -235,7 +236,7 @@ def test_ctrl_c_during_the_kernel_compile_exits_130_with_one_line(tmp_path, monk
 
 # --- 6: bond-break frames carry their own scalars ------------------------------------------
 def test_bond_break_frames_carry_the_scalars_of_their_step(tmp_path):
-    from mcaframe.replay import read_frames
+    from mcaframe.recording import read_frames
     assert run(tmp_path, 'outputs.mcap="run.mcap"', "outputs.bonds_every=1",
                "outputs.break_min_steps=1") == 0
     frames = list(read_frames(tmp_path / "run.mcap"))

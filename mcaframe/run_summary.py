@@ -1,0 +1,80 @@
+"""The summary of a run (``summary.json``): the scene's results, the energy balance and its
+residual, the run's figures, the laws, versions and the recipe (as given and resolved), the
+warnings, and the scene's plots."""
+from __future__ import annotations
+
+import logging
+import time
+
+import numba
+
+from . import __version__
+from .progress import say
+from .registry import plugin_versions
+from .run_guard import STATUS_EXIT, WARN_RESIDUAL, energy_check
+
+
+def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, resume,
+              t_start: float, quiet: bool) -> dict:
+    """The summary of the run that ended as ``result`` (a :class:`mcaframe.run_loop.RunResult`);
+    the scene's plots are written into ``folder``, the warnings said on stderr (not when
+    ``quiet``)."""
+    status, diverged, rows = result.status, result.diverged, result.rows
+    summary = {"scene": scene.name, "status": status}
+    warnings: list[str] = []
+    if diverged:
+        summary["diverged"] = {"reason": diverged, "step": integ.step, "time_s": integ.t}
+    if rows:
+        try:
+            summary.update(scene.summarize(integ, rows))
+            sw = summary.pop("warnings", None)        # the scene's own notes come first
+            if isinstance(sw, list):
+                warnings[:0] = [str(w) for w in sw]
+            elif sw:
+                warnings.insert(0, str(sw))
+        except Exception as e:
+            if status == "completed":
+                raise
+            warnings.append(f"the scene's results could not be computed from the partial run ({e})")
+        if status != "completed" and "regime" in summary:
+            summary["regime_note"] = (f"from a run that ended '{status}' at step {integ.step} of "
+                                      f"{nsteps}: the pass is not complete")
+    summary["status"] = status
+    summary["energy"] = integ.energies()
+    chk = energy_check(summary["energy"])
+    summary["energy_residual"] = chk
+    if chk["relative"] > WARN_RESIDUAL:
+        warnings.append(f"energy balance residual {chk['residual_J']:.3e} J is "
+                        f"{100 * chk['relative']:.3g} % of the energy scale {chk['scale_J']:.3e} J, "
+                        f"above the bound of {100 * WARN_RESIDUAL:g} %: the results are not reliable")
+    done = integ.step - result.step0
+    wall, t_c = result.wall_time_s, result.compile_time_s
+    summary["run"] = {"steps": integ.step, "dt_s": integ.dt, "simulated_time_s": integ.t,
+                      "elements": integ.sys.n, "bonds_initial": integ.sys.nbond0,
+                      "wall_time_s": wall, "total_time_s": time.perf_counter() - t_start,
+                      "element_steps_per_s": integ.sys.n * done / max(wall, 1e-9),
+                      "threads": numba.get_num_threads() if opts["parallel"] else 1,
+                      "compile_time_s": t_c,
+                      "resumed_from": str(resume) if resume else None,
+                      "run_id": folder.run_id,
+                      "exit_code": STATUS_EXIT.get(status, 1)}
+    summary["laws"] = integ.model.describe()
+    summary["versions"] = {"mcaframe": __version__, "plugins": plugin_versions()}
+    summary["recipe"] = recipe.resolved()
+    # every value the run used, defaults included, in SI (the recipe above holds only what it
+    # says; the laws' values are under "laws")
+    summary["resolved"] = {"scene": {"type": scene.name, **scene.p}, "material": dict(scene.material),
+                           "run": dict(opts)}
+    summary["recipe_source"] = recipe.source
+    summary["overrides"] = recipe.overrides
+    summary["warnings"] = warnings
+    if rows:
+        try:
+            summary["plots"] = folder.plots(lambda d: scene.plot(rows, summary, d), warnings)
+        except Exception as e:
+            summary["plots"] = []
+            say(f"warning: plotting failed: {e}", logging.WARNING)
+    for w in warnings:
+        if not quiet:
+            say(f"warning: {w}", logging.WARNING)
+    return summary
