@@ -151,6 +151,9 @@ def write_run_checkpoint(path: Path, recipe, scene, integ, *, rows: list | None 
     if g is not None:
         groups["load_curve"] = g
     extra = {"run_id": run_id} if run_id else {}
+    choice = getattr(integ, "thread_choice", None)
+    if choice is not None:
+        extra["threads"] = {"parallel": choice.parallel, "threads": choice.threads}
     if status:
         extra["run_status"] = status      # "running" (periodic), or how the run ended (final)
     fg, fmeta = frames_to_groups(scene)
