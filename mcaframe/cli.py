@@ -3,7 +3,9 @@
 ``mcaframe replay FILE``, ``mcaframe convert A.mcap B.rrd``.
 
 A user's mistake prints one message naming the file, key, value and what is allowed, and exits
-with code 2 -- no traceback.
+with code 2 -- no traceback.  What a command makes (the run's table or JSON, the replay summary,
+the files written, the lists of laws and scenes) goes to stdout; every other message goes to
+stderr through the ``mcaframe`` logger (``-v`` more, ``-q`` only warnings and errors).
 """
 from __future__ import annotations
 
@@ -38,8 +40,8 @@ def _cmd_run(args) -> int:
     # exit codes: completed 0, interrupted 130, diverged 3 (runner.STATUS_EXIT)
     from .runner import STATUS_EXIT
     if summary.get("status") == "diverged":
-        print(f"error: the run diverged: {summary.get('diverged', {}).get('reason')}; partial "
-              f"results in {args.out}", file=sys.stderr)
+        say(f"error: the run diverged: {summary.get('diverged', {}).get('reason')}; partial "
+            f"results in {args.out}", logging.ERROR)
     return STATUS_EXIT.get(summary.get("status"), 1)
 
 
@@ -49,8 +51,8 @@ def _cmd_threshold(args) -> int:
         res = run_threshold(args.recipe, args.key, args.lo, args.hi, args.tol, args.out,
                             overrides=args.set or [], progress=not args.quiet)
     except Interrupted as e:
-        print(f"interrupted: {e}; the completed runs are kept -- the same command resumes",
-              file=sys.stderr)
+        say(f"interrupted: {e}; the completed runs are kept -- the same command resumes",
+            logging.WARNING)
         return 130
     a, b = res["bracket"]
     u = res["unit"]
@@ -66,8 +68,8 @@ def _cmd_sweep(args) -> int:
     res = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
                     progress=not args.quiet)
     if res.interrupted:
-        print(f"interrupted: {res.runs_executed} run(s) finished in this call; the completed "
-              "runs are kept -- the same command resumes", file=sys.stderr)
+        say(f"interrupted: {res.runs_executed} run(s) finished in this call; the completed "
+            "runs are kept -- the same command resumes", logging.WARNING)
         return 130
     print(f"{len(spec.points())} point(s): {res.runs_executed} run(s) executed, "
           f"{res.runs_reused} reused, {res.failures} failed, {res.wall_time_s:.0f} s; "
@@ -84,9 +86,9 @@ def _cmd_sweep(args) -> int:
         print(f"  {where}: {val} ({t['status']}, {t['runs']} runs)")
     if res.failures:
         for m in res.failure_messages[:10]:
-            print(f"  failed: {m}", file=sys.stderr)
-        print(f"error: {res.failures} run(s) failed (listed in {args.out}/runs.csv with their "
-              "messages)", file=sys.stderr)
+            say(f"  failed: {m}", logging.ERROR)
+        say(f"error: {res.failures} run(s) failed (listed in {args.out}/runs.csv with their "
+            "messages)", logging.ERROR)
         return 1
     return 0
 
@@ -297,21 +299,21 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except UserError as e:
-        print(f"error: {e}", file=sys.stderr)
+        say(f"error: {e}", logging.ERROR)
         return 2
     except FloatingPointError as e:
-        print(f"error: the simulation became unstable: {e}", file=sys.stderr)
+        say(f"error: the simulation became unstable: {e}", logging.ERROR)
         return 3
     except KeyboardInterrupt as e:
         # Ctrl-C or SIGTERM before a run could stop at a row (e.g. during the kernel compile)
-        print(f"interrupted: {e}" if str(e) and " " in str(e) else "interrupted", file=sys.stderr)
+        say(f"interrupted: {e}" if str(e) and " " in str(e) else "interrupted", logging.WARNING)
         return 130
     except ModuleNotFoundError as e:
         from .extras import missing_extra_message
         msg = missing_extra_message(e.name or "")
         if msg is None:
             raise
-        print(f"error: {msg}", file=sys.stderr)
+        say(f"error: {msg}", logging.ERROR)
         return 2
     except BrokenPipeError:
         # the reader of our output went away (``mcaframe replay run.mcap | head``): not an

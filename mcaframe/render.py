@@ -15,7 +15,6 @@ import pathlib
 import numpy as np
 
 from mcaframe.errors import UserError
-from mcaframe.plots import bond_segments
 from mcaframe.recording import Recording, open_recording, parse_frames, recording_box
 from mcaframe.snapshot import BONDED
 
@@ -77,6 +76,8 @@ class Renderer:
     def bond_segments(self, frame: dict) -> np.ndarray | None:
         """(S, 2, 2) segments of the frame's bonds as drawn (minimum image along the periodic
         axes; a bond across a boundary is two segments), or None when the frame has none."""
+        from mcaframe.plots import bond_segments   # (matplotlib only when something is drawn)
+
         b = frame.get("bonds")
         if b is None or not len(b):
             return None
