@@ -18,7 +18,7 @@ from mcaframe.cli import main as cli_main
 from mcaframe.recipe import load_recipe
 from mcaframe.recorders.base import ELEMENT_FIELDS
 from mcaframe.recorders.mcap_recorder import McapRecorder
-from mcaframe.replay import read_frames
+from mcaframe.recording import read_frames
 from mcaframe.runner import build
 from mcaframe.snapshot import BONDED, NOT_INTERACT
 

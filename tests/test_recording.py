@@ -453,6 +453,7 @@ def test_cli_subprocess_exit_code_2(tmp_path):
     res = subprocess.run([sys.executable, "-m", "mcaframe.replay", "replay", str(p)], env=_env(),
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and "Traceback" not in res.stderr and "not a recording" in res.stderr
+    assert "is now 'mcaframe replay'" in res.stderr       # the old entry point says where it went
 
 
 # ---------------------------------------------------------------------------------------------

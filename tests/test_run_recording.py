@@ -22,7 +22,7 @@ import pytest
 from mcaframe import layout as L
 from mcaframe.recipe import load_recipe
 from mcaframe.recorders.checkpoint import read_checkpoint
-from mcaframe.replay import read_frames
+from mcaframe.recording import read_frames
 from mcaframe.runner import run_recipe
 
 RECIPE = textwrap.dedent("""
@@ -137,7 +137,7 @@ def test_damaged_rrd_frame_is_caught_by_its_checksum(full_run, tmp_path):
     """Bytes flipped inside a frame's payload can decode to wrong numbers (the RRD format has no
     checksum of its own).  Each frame carries a CRC-32 of what a reader gets back: the damaged
     frame is reported and skipped, and the frames read are the recorded ones, bit for bit."""
-    from mcaframe.replay import open_recording
+    from mcaframe.recording import open_recording
     good = list(read_frames(full_run / "run.rrd"))
     data = (full_run / "run.rrd").read_bytes()
     bad = tmp_path / "bad.rrd"
