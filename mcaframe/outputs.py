@@ -13,6 +13,8 @@ opened from them, each with its own trigger (as HOOMD's writers have).
     checkpoint = "ck.h5"              # HDF5 checkpoints at row boundaries and one at the end,
     checkpoint_every = 5000           #     every this many steps (default: a tenth of the run)
     bonds_every = 10                  # the recorders' options (``Recorder.options``)
+    plots = false                     # no PNG pictures (default true; sweeps and tests that
+                                      #     read only the numbers save 1-3 s a run)
 
 A recorder's value is its file name, or a table with ``path``, any of the trigger keys
 (``every``, ``every_time``, ``on_break``, ``break_min_steps``) and its own options, which take
@@ -35,7 +37,7 @@ from .registry import recorders as _recorders
 #: The trigger keys: the table's set every recorder's default trigger, a recorder's own override it.
 TRIGGER_KEYS = ("every", "every_time", "on_break", "break_min_steps")
 #: The table's keys that are not a recorder or a recorder option.
-CADENCE_KEYS = TRIGGER_KEYS + ("checkpoint", "checkpoint_every")
+CADENCE_KEYS = TRIGGER_KEYS + ("checkpoint", "checkpoint_every", "plots")
 #: The files every run writes, whatever the table says.
 FIXED_OUTPUTS = ("summary.json", "load_curve.csv")
 DEFAULT_EVERY_ROWS = 2
@@ -79,6 +81,7 @@ class OutputOptions:
     """The ``[outputs]`` table, checked: the recorders with their triggers, and the checkpoint."""
     recorders: tuple[RecorderSpec, ...] = ()
     checkpoint: CheckpointSpec | None = None
+    plots: bool = True
 
     def names(self) -> dict[str, str]:
         """Every file a run writes, by the key that names it (the fixed ones by their name)."""
@@ -161,6 +164,10 @@ def parse_outputs(recipe, *, dt: float, row_steps: int, nsteps: int) -> OutputOp
         checkpoint = CheckpointSpec(ck, max(1, int(round(steps / row_steps))))
     avail = _recorders()
     _check_keys(recipe, tab, avail)
+    plots = tab.get("plots", True)
+    if not isinstance(plots, bool):
+        raise UserError("must be true or false", file=recipe.where("outputs.plots"),
+                        key="outputs.plots", value=plots, allowed="true, false")
     shared = {k: v for k, v in tab.items() if k not in avail}
     specs = []
     for name, cls in avail.items():
@@ -185,7 +192,7 @@ def parse_outputs(recipe, *, dt: float, row_steps: int, nsteps: int) -> OutputOp
             raise UserError("must be a file name", file=src, key=key, value=v,
                             allowed="a path relative to --out, e.g. 'run.mcap'")
         specs.append(RecorderSpec(name, cls, v, options, trigger))
-    return OutputOptions(tuple(specs), checkpoint)
+    return OutputOptions(tuple(specs), checkpoint, plots)
 
 
 # --------------------------------------------------------------------------------------------

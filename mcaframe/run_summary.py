@@ -15,7 +15,7 @@ from .run_guard import STATUS_EXIT, WARN_RESIDUAL, energy_check
 
 
 def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, resume,
-              t_start: float, quiet: bool) -> dict:
+              t_start: float, quiet: bool, plots: bool = True) -> dict:
     """The summary of the run that ended as ``result`` (a :class:`mcaframe.run_loop.RunResult`);
     the scene's plots are written into ``folder``, the warnings said on stderr (not when
     ``quiet``)."""
@@ -69,7 +69,8 @@ def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, 
     summary["recipe_source"] = recipe.source
     summary["overrides"] = recipe.overrides
     summary["warnings"] = warnings
-    if rows:
+    summary["plots"] = []
+    if rows and plots:
         try:
             summary["plots"] = folder.plots(lambda d: scene.plot(rows, summary, d), warnings)
         except Exception as e:

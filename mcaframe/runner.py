@@ -242,7 +242,7 @@ def _run_recipe(recipe, out_dir, *, progress, quiet, resume, force, guard) -> di
                           progress=progress, quiet=quiet, resume=resume, guard=guard, est=est,
                           done=done)
         summary = summarize(recipe, scene, integ, opts, nsteps, result, folder, resume=resume,
-                            t_start=t_start, quiet=quiet)
+                            t_start=t_start, quiet=quiet, plots=outputs.plots)
         folder.finish(summary)
         return summary
     finally:

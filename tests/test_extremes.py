@@ -27,7 +27,7 @@ from mcaframe.runner import WARN_RESIDUAL, build, run_recipe
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "asperity_contact_small.toml"
 TINY = ['scene.height="0.15 mm"', 'scene.top_width="0.1 mm"', 'scene.substrate="0.15 mm"',
-        "scene.outer_rows=1", "run.parallel=false"]
+        "scene.outer_rows=1", "run.parallel=false", "outputs.plots=false"]
 E, NU, RHO, SIGMA_B = 206e9, 0.28, 7800.0, 920e6
 C_S = math.sqrt(E / (2 * (1 + NU)) / RHO)            # shear wave speed of the rail steel
 

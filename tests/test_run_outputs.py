@@ -107,3 +107,15 @@ def test_each_recorder_writes_on_its_own_trigger(tmp_path, _log):
     assert any(f["event"] == "bond_break" for f in mc)     # the tension specimen breaks
     assert not any(f["event"] == "bond_break" for f in rr)
     assert mc[-1]["event"] == rr[-1]["event"] == "final"
+
+
+def test_plots_false_writes_no_pictures_and_a_bad_value_is_refused(tmp_path):
+    from mcaframe.runner import run_recipe
+    assert _parse().plots is True and _parse("outputs.plots=false").plots is False
+    with pytest.raises(UserError) as e:
+        _parse('outputs.plots="no"')
+    assert "outputs.plots" in str(e.value) and "true, false" in str(e.value)
+    s = run_recipe(load_recipe(TENSION, ["scene.strain=0.0005", "outputs.plots=false"]),
+                   tmp_path / "a", progress=False, quiet=True)
+    assert s["status"] == "completed" and s["plots"] == []
+    assert not list((tmp_path / "a").glob("*.png"))
