@@ -220,6 +220,9 @@ def _values(raw, where: str, key: str) -> list:
                 raise UserError("the range has too many values", file=where, key=f"grid.{key}",
                                 value=n, allowed="at most 100000")
             vals = [a + i * s for i in range(n)]
+        # 6 significant digits: the labels and the folders read 0.732651 GPa, not
+        # 0.7326511169360361 GPa, and a linear range has no 0.30000000000000004
+        vals = [float(f"{v:.6g}") for v in vals]
         return [(override_text(v, unit), to_si_number(f"{v!r} {unit}" if unit else v))
                 for v in vals]
     if isinstance(raw, (int, float, str, bool)):
