@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import importlib.metadata
 
 import pluggy
 
@@ -13,21 +14,28 @@ from . import hookspecs
 from .laws import FAMILIES, Law
 
 ENTRY_POINT_GROUP = "mcaframe"
-_BUNDLED = ("elasticity", "plasticity", "fracture", "contact", "scenes", "recorders")
+DIST = "mcaframe"                # the distribution that ships the bundled plugins
+# the bundled plugin modules (the [project.entry-points.mcaframe] table of pyproject.toml)
+_BUNDLED = ("laws.elasticity", "laws.plasticity", "laws.fracture", "laws.adhesion",
+            "laws.friction", "scenes", "bundled_recorders")
 
 
 @functools.lru_cache(maxsize=1)
 def plugin_manager() -> pluggy.PluginManager:
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
-    n = pm.load_setuptools_entrypoints(ENTRY_POINT_GROUP)
-    if n == 0:
-        # running from a source tree that was not pip-installed: register the bundled plugins
-        for mod in _BUNDLED:
-            try:
-                pm.register(importlib.import_module(f"mcaframe_plugins.{mod}"))
-            except ImportError:
-                pass
+    # the bundled plugins are registered by module name, not through this distribution's
+    # entry points: a source tree that was not pip-installed, or an install made before a
+    # module moved, finds the same modules
+    for mod in _BUNDLED:
+        name = f"mcaframe_plugins.{mod}"
+        pm.register(importlib.import_module(name), name=name)
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.dist is not None and ep.dist.name == DIST:
+            continue
+        if pm.get_plugin(ep.name) is not None or pm.is_blocked(ep.name):
+            continue
+        pm.register(ep.load(), name=ep.name)
     return pm
 
 

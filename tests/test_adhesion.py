@@ -1,6 +1,6 @@
 """Adhesion laws in the ``pulloff`` scene: two flat steel blocks pulled apart at their interface.
 
-What is measured (plugins/mcaframe_plugins/pulloff.py): the peak interface traction (driven
+What is measured (plugins/mcaframe_plugins/scenes/pulloff.py): the peak interface traction (driven
 reaction / (Lx h) while the faces are attached) and the work of separation per unit area from
 the energy balance, W_ext - (K + U_el) - D_damp at the end, divided by Lx h -- the energy that
 went into the interface, independent of the adhesion law's own bookkeeping.

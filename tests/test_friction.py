@@ -1,5 +1,5 @@
 """Coulomb friction in the ``sliding`` scene: a block sliding on a substrate under a prescribed
-normal interference (plugins/mcaframe_plugins/sliding.py).
+normal interference (plugins/mcaframe_plugins/scenes/sliding.py).
 
 The interface pairs are normal to the interface (the block's bottom row stacked in register on
 the substrate's top row), so the pair normal stress is the contact pressure and the pair shear

@@ -1,6 +1,6 @@
 """Fracture with the pair-level von Mises criterion (``laws.fracture.law = "pair_von_mises"``).
 
-The law (plugins/mcaframe_plugins/fracture.py; MCA formalism section 6.1, the equivalent-stress
+The law (plugins/mcaframe_plugins/laws/fracture.py; MCA formalism section 6.1, the equivalent-stress
 criterion of Smolin's LIGGGHTS-MCA ``bond_mca.cpp``, after Psakhie et al. 2013 and Shilko et al.
 2015) gives each half of a bonded pair ij the stress intensity
 

@@ -125,7 +125,7 @@ def test_simple_shear_hardening():
     (du_x/dy of the interior rows minus tau / G) over 0.009 < gamma_p < 0.02.  The mean element
     sigma_xy follows it to 2 %; the driven reaction to 5 % (it outgrows the element stress at
     finite strain: the length-based pair strains of MCA build a mean tension in simple shear,
-    see plugins/mcaframe_plugins/shear.py).  The brief's gamma = dx_top / H includes the stiff
+    see plugins/mcaframe_plugins/scenes/shear.py).  The brief's gamma = dx_top / H includes the stiff
     layers next to the non-rotating boundary rows and reads higher."""
     s = shear()
     assert s["hardening_fit_range"][1] - s["hardening_fit_range"][0] > 0.01

@@ -526,7 +526,7 @@ def test_plugin_registers_recorders():
     import pluggy
 
     from mcaframe import hookspecs
-    import mcaframe_plugins.recorders as plug
+    import mcaframe_plugins.bundled_recorders as plug
 
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)

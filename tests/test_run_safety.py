@@ -164,7 +164,7 @@ def test_crashed_rerun_in_a_used_folder_leaves_no_stale_result(full, tmp_path, m
     old_ck = tmp_path / "old_ck.h5"
     shutil.copy(used / "ck.h5", old_ck)
     # run B in the same folder dies at its 5th row (as a kill would: nothing after it runs)
-    from mcaframe_plugins.tension import Tension
+    from mcaframe_plugins.scenes.tension import Tension
     orig = Tension.observe
     n = {"rows": 0}
 
@@ -193,7 +193,7 @@ def test_crashed_rerun_in_a_used_folder_leaves_no_stale_result(full, tmp_path, m
 # --- 12 + 3: SIGTERM stops like Ctrl-C; a resume into another folder is the whole run --------
 def test_sigterm_interrupts_and_resume_elsewhere_gives_the_uninterrupted_run(full, tmp_path,
                                                                               monkeypatch):
-    from mcaframe_plugins.tension import Tension
+    from mcaframe_plugins.scenes.tension import Tension
     orig = Tension.update_loading
     n = {"rows": 0}
 
@@ -340,7 +340,7 @@ def test_a_stray_checkpoint_temporary_is_removed_on_resume(full, tmp_path):
 def test_structure_frames_survive_a_resume(tmp_path, monkeypatch):
     """structure.png draws the start and mid-pass states the scene kept; after a resume they
     are those of the uninterrupted run (they were both the resume state)."""
-    from mcaframe_plugins.asperity import AsperityContact
+    from mcaframe_plugins.scenes.asperity import AsperityContact
     small = ROOT / "recipes" / "asperity_contact_small.toml"
     sets = ["run.parallel=false", 'scene.sliding_distance="0.15 mm"', "run.output_every=50"]
     seen = {}

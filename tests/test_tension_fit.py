@@ -19,7 +19,7 @@ import pytest
 from mcaframe.errors import UserError
 from mcaframe.recipe import load_recipe
 from mcaframe.runner import run_recipe
-from mcaframe_plugins.tension import elastic_fit_problems, fit_plastic, r_squared, slope_stderr
+from mcaframe_plugins.scenes.tension import elastic_fit_problems, fit_plastic, r_squared, slope_stderr
 
 ROOT = Path(__file__).resolve().parents[1]
 RECIPE = ROOT / "recipes" / "uniaxial_tension.toml"

@@ -38,7 +38,6 @@ at gamma = 0.05); the hardening fit range is kept at small gamma_p for that reas
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -46,7 +45,9 @@ from mcaframe import layout as L
 from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, hex_points
-from mcaframe.scenes import columns, Scene, linear_fit
+from mcaframe.scenes import Scene
+
+from .common import columns, linear_fit, save_figure
 
 OFFSET = SQRT3 * 5e-4
 
@@ -238,8 +239,5 @@ class SimpleShear(Scene):
             ttl += f", d tau / d gamma_p = {summary['shear_hardening_Pa'] / 1e6:.0f} MPa"
         ax.set_title(ttl, fontsize=9)
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        p = Path(out_dir) / "shear_curve.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        p = save_figure(fig, out_dir, "shear_curve.png", 110)
         return [str(p)]

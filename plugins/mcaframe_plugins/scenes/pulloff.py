@@ -58,27 +58,17 @@ faces are delta apart and the work of separation per unit area of the interface 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
 from mcaframe import layout as L
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, hex_points
-from mcaframe.scenes import columns, Scene
+from mcaframe.scenes import Scene
+
+from .common import columns, save_figure, smooth_ramp_disp
 
 UNBONDED = 2
-
-
-def _smooth_ramp_disp(t, tr, V):
-    """Displacement of a velocity ramped 0 -> V by 0.5 (1 - cos(pi t / tr)) over tr."""
-    if t <= 0.0:
-        return 0.0
-    if tr <= 0.0:
-        return V * t
-    if t >= tr:
-        return V * (t - 0.5 * tr)
-    return V * (0.5 * t - tr / (2.0 * math.pi) * math.sin(math.pi * t / tr))
 
 
 class PullOff(Scene):
@@ -159,9 +149,9 @@ class PullOff(Scene):
         tp, tr, _ = self._times()
         if t < tp:
             return -self.p["press"] * 0.5 * (1.0 - math.cos(2.0 * math.pi * t / tp))
-        u = _smooth_ramp_disp(t - tp, tr, self.V)
+        u = smooth_ramp_disp(t - tp, tr, self.V)
         if self.t_fast is not None:
-            u += _smooth_ramp_disp(t - self.t_fast, tr, self.V * (self.p["post_peak_speedup"] - 1.0))
+            u += smooth_ramp_disp(t - self.t_fast, tr, self.V * (self.p["post_peak_speedup"] - 1.0))
         return u
 
     def _umax(self, integ):
@@ -355,8 +345,5 @@ class PullOff(Scene):
         ax[0].set_title(f"peak {summary['peak_traction_Pa'] / 1e6:.1f} MPa, work of separation "
                         f"{summary['work_of_separation_J_m2']:.4g} J/m^2 (law adhesion work "
                         f"{summary['adhesion_work_J_m2']:.4g})", fontsize=8)
-        fig.tight_layout()
-        p = Path(out_dir) / "pulloff.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        p = save_figure(fig, out_dir, "pulloff.png", 110)
         return [str(p)]

@@ -40,7 +40,6 @@ so the default sliding distance keeps slip / d well below 1 % of mu.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -48,9 +47,9 @@ from mcaframe import layout as L
 from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, hex_points
-from mcaframe.scenes import columns, Scene
+from mcaframe.scenes import Scene
 
-from .pulloff import _smooth_ramp_disp
+from .common import columns, save_figure, smooth_ramp_disp
 
 
 class Sliding(Scene):
@@ -143,7 +142,7 @@ class Sliding(Scene):
             uy = -self.interference * 0.5 * (1.0 - math.cos(math.pi * t / self.tp))
         else:
             uy = -self.interference
-        ux = _smooth_ramp_disp(t - self.t_slide, self.tr, self.V)
+        ux = smooth_ramp_disp(t - self.t_slide, self.tr, self.V)
         return ux, uy
 
     def total_steps(self, integ):
@@ -246,8 +245,5 @@ class Sliding(Scene):
         ax[1].set_xlabel("time [µs]")
         ax[0].set_title(f"T/N = {summary['friction_ratio'] or 0:.4f} (input mu = "
                         f"{summary['friction_coefficient_input']:g})", fontsize=9)
-        fig.tight_layout()
-        p = Path(out_dir) / "sliding.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        p = save_figure(fig, out_dir, "sliding.png", 110)
         return [str(p)]

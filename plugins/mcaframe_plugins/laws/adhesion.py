@@ -1,4 +1,4 @@
-"""Contact laws of unbonded pairs: adhesion (normal, attractive) and friction (tangential).
+"""Adhesion laws: the normal, attractive traction of unbonded pairs (friction: ``friction.py``).
 
 The core's contact rules: a touching unbonded pair responds elastically in compression, carries
 tension only up to the adhesion traction at zero opening, and then opens; an open pair carries the
@@ -15,7 +15,6 @@ Which pairs feel adhesion: every unbonded pair -- the interface between bodies, 
 fragments -- unless ``[laws] adhesion_pairs = "interbody"`` restricts it to pairs of different
 bodies.
 """
-import math
 
 import numba as nb
 
@@ -99,25 +98,6 @@ LENNARD_JONES = Law(
 )
 
 
-@nb.njit(inline="always")
-def coulomb_limit(sig, tau, p):
-    return p[0] * max(0.0, -sig)
-
-
-COULOMB = Law(
-    family="friction", name="coulomb",
-    doc="""Coulomb dry friction: |tau| <= mu max(0, -sigma) on touching unbonded pairs; mu = 0
-    gives no tangential force (seed section 1, item 5).""",
-    params=(Parameter("coefficient", "1", "friction coefficient mu", default=0.0, lo=0.0),),
-    functions={"limit": coulomb_limit},
-)
-
-
 @hookimpl
 def mcaframe_adhesion_laws():
     return [DUGDALE, LENNARD_JONES]
-
-
-@hookimpl
-def mcaframe_friction_laws():
-    return [COULOMB]

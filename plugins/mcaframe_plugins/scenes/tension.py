@@ -38,7 +38,6 @@ actually undergoes.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
@@ -46,7 +45,9 @@ from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import Rectangle, SQRT3
 from mcaframe import layout as L
-from mcaframe.scenes import columns, Scene, linear_fit
+from mcaframe.scenes import Scene
+
+from .common import columns, linear_fit, r_squared, save_figure, slope_stderr  # noqa: F401
 
 
 class Tension(Scene):
@@ -364,10 +365,7 @@ class Tension(Scene):
                 ttl += f", sigma_b = {summary['ultimate_stress_Pa']/1e6:.0f} MPa"
         ax.set_title(ttl, fontsize=9)
         ax.legend(fontsize=7, loc="lower right")
-        fig.tight_layout()
-        p = Path(out_dir) / "load_curve.png"
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
+        p = save_figure(fig, out_dir, "load_curve.png", 120)
         return [str(p)]
 
 
@@ -396,25 +394,6 @@ LATERAL_SLOPE_SE_MAX = 0.005
 MIN_FIT_POINTS = 5
 E_TOLERANCE = 0.10
 NU_TOLERANCE = 0.05
-
-
-def r_squared(x: np.ndarray, y: np.ndarray, slope: float, intercept: float) -> float:
-    """Coefficient of determination of the line y = slope x + intercept on (x, y)."""
-    if x.size < 2:
-        return float("nan")
-    res = y - (slope * x + intercept)
-    tot = y - y.mean()
-    sst = float((tot * tot).sum())
-    return 1.0 - float((res * res).sum()) / sst if sst > 0 else float("nan")
-
-
-def slope_stderr(x: np.ndarray, y: np.ndarray, slope: float, intercept: float) -> float:
-    """Standard error of the least-squares slope: sqrt(SS_res / (n - 2) / S_xx)."""
-    if x.size < 3:
-        return float("nan")
-    res = y - (slope * x + intercept)
-    sxx = float(((x - x.mean()) ** 2).sum())
-    return math.sqrt(float((res * res).sum()) / (x.size - 2) / sxx) if sxx > 0 else float("nan")
 
 
 def elastic_fit_problems(fit: dict, plane: str = "strain") -> list[str]:

@@ -50,7 +50,9 @@ from mcaframe.analysis.wear import analyze_wear
 from mcaframe.errors import UserError
 from mcaframe.laws import Parameter
 from mcaframe.lattice import SQRT3, Rectangle, Trapezoid, cell_area, hex_points
-from mcaframe.scenes import columns, Scene
+from mcaframe.scenes import Scene
+
+from .common import columns, save_figure, smooth_ramp_disp
 
 
 # [analysis]: the wear-regime rule (docs/wear.md, "Regime label"); "rule" is a string
@@ -284,10 +286,7 @@ class AsperityContact(Scene):
 
     def _sliding(self, integ):
         # distance travelled by the driven layer: integral of the ramped velocity
-        V, tr, t = self.p["velocity"], self.ramp, integ.t
-        if tr <= 0 or t >= tr:
-            return V * (t - 0.5 * tr) if tr > 0 else V * t
-        return V * (0.5 * t - tr / (2 * math.pi) * math.sin(math.pi * t / tr))
+        return smooth_ramp_disp(integ.t, self.ramp, self.p["velocity"])
 
     # --- results ---------------------------------------------------------------------------
     def summarize(self, integ, rows):
@@ -379,10 +378,7 @@ class AsperityContact(Scene):
         ax[1].plot(a["sliding_m"] * 1e3, a["wear_mass_kg"] * 1e9, color="C3")
         ax[1].set_ylabel("worn mass [µg]")
         ax[1].set_xlabel("sliding distance [mm]")
-        fig.tight_layout()
-        p = Path(out_dir) / "forces.png"
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
+        p = save_figure(fig, out_dir, "forces.png", 120)
         out.append(str(p))
         return out
 
