@@ -13,12 +13,25 @@ of ``Law.params``):
 elasticity    no hot-path function: ``options["many_body"]`` selects the many-body mean-stress
               term of seed eq. 4 (True) or a bare pair law (False)
 plasticity    ``yield_stress(eps_p, p) -> sigma_y``; ``hardening(eps_p, p) -> d sigma_y / d eps_p``
-fracture      ``breaks(s_a, s_b, t_a, t_b, sm_i, sm_j, seq_i, seq_j, p) -> bool``
-adhesion      ``traction(h, p) -> attractive normal stress at opening h >= 0``;
-              ``potential(h, p) -> integral_0^h traction`` (work per area);
-              ``range(p)`` (plain Python) -> opening beyond which the traction is zero [m]
+fracture      ``breaks(s_a, s_b, t_a, t_b, sm_i, sm_j, seq_i, seq_j, p) -> bool``: the normal and
+              shear stress of the pair's two halves, the mean and von Mises stress of its two
+              elements (tension positive)
+adhesion      ``traction(u, p) -> attractive normal stress at face separation u >= 0``;
+              ``potential(u, p) -> integral_0^u traction`` (work per area); the core evaluates
+              both at u = h 2/sqrt(3), h the pair's opening (a close-packed face then has the
+              law's range, peak and work per area);
+              ``Law.range(p)`` (plain Python) -> separation beyond which the traction is zero [m];
+              ``Law.stiffness(p)`` (plain Python, optional) -> max |d traction / d u| [Pa/m] for
+              the time-step check -- estimated numerically from ``traction`` when not given
+              (laws with ``options={"secant": True}``, piecewise constant, have no check: the
+              core applies the secant of the potential over each step)
 friction      ``limit(sigma, tau, p) -> the largest |tau| a touching unbonded pair carries``
+              (sigma tension positive)
 ============  ==================================================================================
+
+A law's ``package`` is set by the registry: ``mcaframe`` for the bundled laws, the distribution
+of an entry point, or the file name of a recipe-local law; ``package:name`` names a law when two
+packages give the same name (:func:`mcaframe.registry.resolve`).
 """
 from __future__ import annotations
 
@@ -83,6 +96,13 @@ class StateVar:
     doc: str
 
 
+class LawError(ValueError):
+    """A law descriptor that cannot be used (raised where the plugin builds it)."""
+
+
+BUNDLED_PACKAGE = "mcaframe"
+
+
 @dataclass
 class Law:
     family: str
@@ -95,20 +115,57 @@ class Law:
     range: Callable | None = None       # adhesion only: p -> interaction range [m]
     stiffness: Callable | None = None   # adhesion, optional: p -> max |d traction / d u| [Pa/m]
     version: str = "1"
+    package: str = ""                   # set by the registry (see the module docstring)
 
     def __post_init__(self):
+        where = f"law {self.family}/{self.name}" if isinstance(self.name, str) else "law"
         if self.family not in FAMILIES:
-            raise ValueError(f"law {self.name!r}: unknown family {self.family!r}")
+            raise LawError(f"law {self.name!r}: unknown family {self.family!r}; allowed: "
+                           + ", ".join(FAMILIES))
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise LawError(f"{where}: the name must be an identifier (letters, digits, _), "
+                           f"got {self.name!r}")
+        if not isinstance(self.params, tuple) or not all(isinstance(q, Parameter) for q in self.params):
+            raise LawError(f"{where}: params must be a tuple of mcaframe.laws.Parameter")
+        names = [q.name for q in self.params]
+        if len(set(names)) != len(names) or "law" in names:
+            raise LawError(f"{where}: parameter names must be unique and not 'law': {names}")
         missing = [f for f in REQUIRED_FUNCTIONS[self.family] if f not in self.functions]
         if missing:
-            raise ValueError(f"law {self.family}/{self.name}: missing functions {missing}")
-        if self.family == "adhesion" and self.range is None:
-            raise ValueError(f"adhesion law {self.name!r} must give range(p)")
+            raise LawError(f"{where}: missing functions {missing} (the {self.family} family "
+                           f"needs {list(REQUIRED_FUNCTIONS[self.family])})")
+        for fname, fn in self.functions.items():
+            if not hasattr(fn, "py_func"):
+                raise LawError(f"{where}: function {fname!r} must be @numba.njit-compiled")
+        self.stiffness_estimated = False
+        if self.family == "adhesion":
+            if self.range is None:
+                raise LawError(f"{where}: an adhesion law must give range=, a function of the "
+                               "parameter array p -> the separation [m] beyond which its "
+                               "traction is zero")
+            if self.stiffness is None and not self.options.get("secant"):
+                # explicit integration needs the traction's slope: estimate it (the time-step
+                # check in Integrator then always runs)
+                self.stiffness = _estimated_stiffness(self)
+                self.stiffness_estimated = True
+
+    @property
+    def qualified_name(self) -> str:
+        """``package:name`` (just ``name`` before the registry has set the package)."""
+        return f"{self.package}:{self.name}" if self.package else self.name
+
+    @property
+    def recorded_name(self) -> str:
+        """The name a summary records: the plain name for a bundled law, else package:name."""
+        return self.name if self.package in ("", BUNDLED_PACKAGE) else self.qualified_name
 
     def describe(self) -> str:
         # the docstring's first paragraph (its summary), not a line cut mid-sentence
         para = " ".join((self.doc or "").strip().split("\n\n")[0].split())
-        lines = [f"{self.family}/{self.name}: {para}"]
+        pkg = "" if self.package in ("", BUNDLED_PACKAGE) else f" (package {self.package})"
+        # the name a recipe uses (the registry sets it: package:name when two packages clash)
+        listed = getattr(self, "listed_name", "") or self.recorded_name
+        lines = [f"{self.family}/{listed}: {para}{pkg}"]
         if self.family == "elasticity" and not self.params:
             lines.append("    (reads density, youngs_modulus, poisson_ratio from [material])")
         for p in self.params:
@@ -116,3 +173,38 @@ class Law:
             src = f", from [material].{p.material_key}" if p.material_key else ""
             lines.append(f"    {p.name} [{p.unit}] in {p.allowed()}{d}{src}: {p.doc}")
         return "\n".join(lines)
+
+
+STIFFNESS_SAMPLES = 4000
+
+
+def estimate_stiffness(traction: Callable, rng: float, p) -> float:
+    """max |d traction / d u| over 0 <= u < rng [Pa/m], from differences on a grid that is
+    uniform over the range and geometric towards u = 0 (where smooth cohesive laws are
+    stiffest).  A jump inside the range gives a huge value: such a law is infinitely stiff for
+    an explicit step and needs the ``secant`` option."""
+    import numpy as np
+    rng = float(rng)
+    if not (math.isfinite(rng) and rng > 0.0):
+        return 0.0
+    n = STIFFNESS_SAMPLES // 2
+    u = np.unique(np.concatenate([np.linspace(0.0, rng, n, endpoint=False),
+                                  rng * np.geomspace(1e-7, 1.0, n, endpoint=False), [0.0]]))
+    u = u[np.concatenate([[True], np.diff(u) > 1e-6 * u[1:]])]   # no near-duplicate points
+    t = np.array([float(traction(float(x), p)) for x in u])
+    if not np.isfinite(t).all():
+        return math.inf
+    k = np.abs(np.diff(t) / np.diff(u))
+    return float(k.max()) if k.size else 0.0
+
+
+def _estimated_stiffness(law: Law) -> Callable:
+    memo: dict = {}
+
+    def stiffness(p):
+        key = tuple(float(x) for x in p)
+        if key not in memo:
+            memo[key] = estimate_stiffness(law.functions["traction"], law.range(p), p)
+        return memo[key]
+    stiffness.estimated = True
+    return stiffness

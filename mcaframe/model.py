@@ -12,7 +12,7 @@ import numpy as np
 from . import kernel as _kernel
 from .errors import UserError
 from .laws import FAMILIES, Law
-from .registry import laws as _laws
+from .registry import laws as _laws, resolve as _resolve
 from .units import to_si
 
 _EMPTY = np.zeros(1)
@@ -76,7 +76,7 @@ class Model:
             if law is None:
                 out[fam] = {"law": "none"}
                 continue
-            d = {"law": law.name}
+            d = {"law": law.recorded_name}
             for k, p in enumerate(law.params):
                 d[p.name] = float(self.params[fam][k])
             out[fam] = d
@@ -110,39 +110,43 @@ def build_model(laws_table: dict, material: dict, *, source: str = "") -> Model:
                                 allowed=", ".join(sorted(_laws(fam))))
             chosen[fam] = None
             continue
-        available = _laws(fam)
-        if name not in available:
-            raise UserError(f"unknown {fam} law", file=source, key=f"laws.{fam}.law", value=name,
-                            allowed=", ".join(["none"] + sorted(available)) if fam != "elasticity"
-                            else ", ".join(sorted(available)))
-        law = available[name]
-        known = {p.name for p in law.params} | {"law"}
-        extra = sorted(set(tab) - known)
-        if extra:
-            raise UserError(f"unknown parameter for {fam} law '{name}'", file=source,
-                            key=f"laws.{fam}.{extra[0]}", value=tab[extra[0]],
-                            allowed=", ".join(sorted(known - {"law"})) or "no parameters")
-        vals = []
-        for p in law.params:
-            if p.name in tab:
-                raw, key = tab[p.name], f"laws.{fam}.{p.name}"
-            elif p.material_key and p.material_key in material:
-                raw, key = material[p.material_key], f"material.{p.material_key}"
-            elif p.default is not None:
-                raw, key = p.default, f"laws.{fam}.{p.name}"
-            else:
-                where = f"laws.{fam}.{p.name}" + (f" or material.{p.material_key}" if p.material_key else "")
-                raise UserError(f"missing parameter of {fam} law '{name}'", file=source, key=where,
-                                allowed=f"a value in {p.allowed()}")
-            v = to_si(raw, p.unit, source=source, key=key)
-            if not p.in_range(v):
-                raise UserError("parameter out of range", file=source, key=key, value=raw,
-                                allowed=p.allowed())
-            vals.append(v)
+        law = _resolve(fam, name, source=source)
         chosen[fam] = law
-        params[fam] = np.array(vals if vals else [0.0], dtype=np.float64)
+        params[fam] = resolve_params(law, tab, material, source=source)
     inter = laws_table.get("adhesion_pairs", "all")
     if inter not in ("all", "interbody"):
         raise UserError("unknown adhesion pair selection", file=source, key="laws.adhesion_pairs",
                         value=inter, allowed="all, interbody")
     return Model(chosen, params, adhesion_interbody_only=(inter == "interbody"))
+
+
+def resolve_params(law: Law, tab: dict, material: dict | None = None, *, source: str = "") -> np.ndarray:
+    """The parameter array of ``law`` from a ``[laws.<family>]`` table (``law`` key and the
+    parameters, values with or without units), ``[material]`` and the defaults; every value is
+    checked against its range, and an unknown or missing key is one UserError."""
+    fam, name = law.family, law.name
+    material = material or {}
+    known = {p.name for p in law.params} | {"law"}
+    extra = sorted(set(tab) - known)
+    if extra:
+        raise UserError(f"unknown parameter for {fam} law '{name}'", file=source,
+                        key=f"laws.{fam}.{extra[0]}", value=tab[extra[0]],
+                        allowed=", ".join(sorted(known - {"law"})) or "no parameters")
+    vals = []
+    for p in law.params:
+        if p.name in tab:
+            raw, key = tab[p.name], f"laws.{fam}.{p.name}"
+        elif p.material_key and p.material_key in material:
+            raw, key = material[p.material_key], f"material.{p.material_key}"
+        elif p.default is not None:
+            raw, key = p.default, f"laws.{fam}.{p.name}"
+        else:
+            where = f"laws.{fam}.{p.name}" + (f" or material.{p.material_key}" if p.material_key else "")
+            raise UserError(f"missing parameter of {fam} law '{name}'", file=source, key=where,
+                            allowed=f"a value in {p.allowed()}")
+        v = to_si(raw, p.unit, source=source, key=key)
+        if not p.in_range(v):
+            raise UserError("parameter out of range", file=source, key=key, value=raw,
+                            allowed=p.allowed())
+        vals.append(v)
+    return np.array(vals if vals else [0.0], dtype=np.float64)

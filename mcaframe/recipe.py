@@ -9,6 +9,8 @@ Sections::
     [run]       dt, dt_factor, damping, drag, mean_stress_iterations, parallel, threads, plane,
                 output_every
     [outputs]   mcap, rerun, checkpoint (paths relative to --out), every, every_time, ...
+    [plugins]   files = ["my_law.py", ...]: recipe-local plugin files, relative to the recipe
+                (loaded like an installed plugin; see docs/plugins.md)
 
 Values may be SI numbers or strings with units ("25 um", "206 GPa").  ``--set a.b=value``
 overrides any value by its dotted path; the value is read as TOML (``0.4``, ``"25 um"``, ``true``)
@@ -25,7 +27,9 @@ from .errors import UserError
 from .laws import Parameter
 from .units import to_si
 
-SECTIONS = ("scene", "material", "laws", "run", "outputs", "analysis")  # [analysis]: read by the scene
+SECTIONS = ("scene", "material", "laws", "run", "outputs", "analysis",  # [analysis]: read by the scene
+            "plugins")
+PLUGIN_KEYS = ("files",)
 # sections other codes have, whose keys live in [scene] here (geometry and loading are the
 # scene's: each scene type documents its keys, ``mcaframe scenes``)
 MOVED_TO_SCENE = ("loading", "geometry")
@@ -70,6 +74,12 @@ class Recipe:
     data: dict
     source: str = "<recipe>"
     overrides: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        # recipe-local plugin files: loaded before anything resolves a law name.  load_recipe
+        # has made their paths absolute, so a recipe rebuilt from a checkpoint finds them
+        if "plugins" in self.data:
+            self.plugin_files = load_plugin_files(self.data, self.source)
 
     def where(self, key: str) -> str:
         """The source of the value of a dotted key: ``--set`` when an override set it (or a
@@ -164,7 +174,45 @@ def load_recipe(path: str | Path, overrides: list[str] | None = None) -> Recipe:
     for ov in overrides or []:
         apply_override(data, ov, src)
     _check_sections(data, src)
+    _absolute_plugin_files(data, path)
     return Recipe(data, src, list(overrides or []))
+
+
+def _plugin_files(data: dict, src: str) -> list[str]:
+    """``[plugins] files`` checked: a list of strings (paths)."""
+    tab = data.get("plugins", {})
+    if not isinstance(tab, dict):
+        raise UserError("must be a table", file=src, key="plugins", value=tab,
+                        allowed='[plugins] files = ["my_law.py"]')
+    unknown = sorted(set(tab) - set(PLUGIN_KEYS))
+    if unknown:
+        raise UserError("unknown plugins key", file=src, key=f"plugins.{unknown[0]}",
+                        value=tab[unknown[0]], allowed=", ".join(PLUGIN_KEYS))
+    files = tab.get("files", [])
+    if isinstance(files, str):
+        files = [files]
+    if not isinstance(files, list) or not all(isinstance(f, str) and f for f in files):
+        raise UserError("must be a list of file paths", file=src, key="plugins.files",
+                        value=files, allowed='e.g. files = ["my_law.py"] (relative to the recipe)')
+    return files
+
+
+def _absolute_plugin_files(data: dict, path: Path) -> None:
+    if "plugins" not in data:
+        return
+    files = _plugin_files(data, str(path))
+    data["plugins"] = dict(data["plugins"])
+    data["plugins"]["files"] = [str((path.parent / f).resolve()) if not Path(f).is_absolute()
+                                else f for f in files]
+
+
+def load_plugin_files(data: dict, src: str) -> list[str]:
+    """Load the recipe's ``[plugins] files`` (relative paths against the recipe's folder)."""
+    from .registry import load_files
+    files = _plugin_files(data, src)
+    base = Path(src).parent if Path(src).is_file() else Path.cwd()
+    return load_files([f if Path(f).is_absolute() else base / f for f in files],
+                      source=src, key="plugins.files")
 
 
 def _check_sections(data: dict, src: str) -> None:

@@ -16,6 +16,8 @@ fragments -- unless ``[laws] adhesion_pairs = "interbody"`` restricts it to pair
 bodies.
 """
 
+import math
+
 import numba as nb
 
 from mcaframe.hookspecs import hookimpl
@@ -55,9 +57,14 @@ DUGDALE = Law(
 
 @nb.njit(inline="always")
 def _lj_raw_pot(h, z0):
+    # 0.5 (1 - a^2) - 0.125 (1 - a^8), a = z0 / (z0 + h), written without its cancellation
+    # near h = 0: b^2 [sum_{m=0}^{6} (7 - m) a^m / 8 - 1/2], b = 1 - a = h / (z0 + h) (the
+    # plain form is exactly 0 for h < 1e-8 z0, and a cutoff there divided by zero)
     z = z0 + h
     a = z0 / z
-    return 0.5 * (1.0 - a * a) - 0.125 * (1.0 - a ** 8)
+    b = h / z
+    s = 7.0 + a * (6.0 + a * (5.0 + a * (4.0 + a * (3.0 + a * (2.0 + a)))))
+    return b * b * (0.125 * s - 0.5)
 
 
 @nb.njit(inline="always")
@@ -66,8 +73,9 @@ def lj_traction(h, p):
     if h < 0.0 or h > hc:
         return 0.0
     a = z0 / (z0 + h)
-    scale = w / (8.0 * w / 3.0 * _lj_raw_pot(hc, z0))
-    return scale * 8.0 * w / (3.0 * z0) * (a ** 3 - a ** 9)
+    # (8 w / (3 z0)) (a^3 - a^9) rescaled by w / potential(hc) = 3 / (8 raw(hc)); written so
+    # that w = 0 gives 0, not 0/0
+    return w / (z0 * _lj_raw_pot(hc, z0)) * (a ** 3 - a ** 9)
 
 
 @nb.njit(inline="always")
@@ -83,7 +91,8 @@ LENNARD_JONES = Law(
     family="adhesion", name="lennard_jones",
     doc="""Surface Lennard-Jones (9-3) traction of two flat faces at separation z = z0 + h:
     p(z) = (8 w / (3 z0)) [ (z0/z)^3 - (z0/z)^9 ], zero at the equilibrium gap z0, peak
-    16 w / (9 sqrt(3) z0) at z = 3^(1/6) z0 (Derjaguin-Muller-Toporov / Maugis).  Truncated at
+    16 w / (9 sqrt(3) z0) at z = 3^(1/6) z0 (Derjaguin-Muller-Toporov / Maugis; source: D. Maugis,
+    Contact, Adhesion and Rupture of Elastic Solids, Springer 2000, ch. 2).  Truncated at
     the cutoff and rescaled so that the work of separation is exactly w.""",
     params=(
         Parameter("work_of_adhesion", "J/m^2", "w", lo=0.0),
@@ -94,10 +103,57 @@ LENNARD_JONES = Law(
     functions={"traction": lj_traction, "potential": lj_potential},
     state=(GAP,),
     range=lambda p: float(p[2]),
-    stiffness=lambda p: 16.0 * p[0] / p[1] ** 2 / (8.0 / 3.0 * float(_lj_raw_pot(p[2], p[1]))),
+    stiffness=lambda p: 6.0 * p[0] / (p[1] ** 2 * float(_lj_raw_pot(p[2], p[1]))),
+)
+
+
+@nb.njit(inline="always")
+def _xn_raw_pot(x):
+    # w = 1, delta = 1: 1 - (1 + x) exp(-x)
+    return 1.0 - (1.0 + x) * math.exp(-x)
+
+
+@nb.njit(inline="always")
+def exp_traction(u, p):
+    w, dl, c = p[0], p[1], p[2]
+    x = u / dl
+    if x < 0.0 or x > c:
+        return 0.0
+    return w / dl * x * math.exp(-x) / _xn_raw_pot(c)
+
+
+@nb.njit(inline="always")
+def exp_potential(u, p):
+    w, dl, c = p[0], p[1], p[2]
+    if u <= 0.0:
+        return 0.0
+    return w * _xn_raw_pot(min(u / dl, c)) / _xn_raw_pot(c)
+
+
+EXPONENTIAL = Law(
+    family="adhesion", name="exponential",
+    doc="""Exponential cohesive law (Xu and Needleman, J. Mech. Phys. Solids 42 (1994) 1397, the
+    normal part of their potential; Rose, Ferrante and Smith, Phys. Rev. B 28 (1983) 1835 --
+    the universal binding-energy relation): T(u) = (w / delta) (u / delta) exp(-u / delta),
+    potential w [1 - (1 + u/delta) exp(-u/delta)].  Zero traction in contact, the peak
+    w / (e delta) at u = delta, initial slope w / delta^2.  Truncated at u = c delta (c the
+    cutoff_ratio) and rescaled by 1 / (1 - (1 + c) e^-c) so that the work of separation is
+    exactly w.""",
+    params=(
+        Parameter("work_of_separation", "J/m^2", "w, the work per area to separate two faces",
+                  lo=0.0),
+        Parameter("length", "m", "delta, the separation at the peak traction", default=0.3e-9,
+                  lo=0.0, lo_open=True),
+        Parameter("cutoff_ratio", "1", "c: the traction is zero beyond u = c delta",
+                  default=10.0, lo=2.0, hi=50.0),
+    ),
+    functions={"traction": exp_traction, "potential": exp_potential},
+    state=(GAP,),
+    range=lambda p: float(p[1] * p[2]),
+    stiffness=lambda p: float(p[0] / p[1] ** 2 / _xn_raw_pot(p[2])),
 )
 
 
 @hookimpl
 def mcaframe_adhesion_laws():
-    return [DUGDALE, LENNARD_JONES]
+    return [DUGDALE, LENNARD_JONES, EXPONENTIAL]

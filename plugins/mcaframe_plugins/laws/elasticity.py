@@ -20,7 +20,10 @@ MANY_BODY = Law(
 )
 PAIR = Law(
     family="elasticity", name="pair",
-    doc="Pair law without the many-body term: sigma_ij = 2 G eps_ij, tau_ij = 2 G gamma_ij.",
+    doc="""Pair law without the many-body term: sigma_ij = 2 G eps_ij, tau_ij = 2 G gamma_ij
+    (seed eq. 4 with its mean-stress term dropped: a central + shear spring lattice, whose
+    Poisson ratio the lattice fixes; source: Griffiths and Mustoe, Int. J. Numer. Meth. Eng. 50
+    (2001) 1759).""",
     options={"many_body": False},
 )
 
