@@ -5,11 +5,14 @@ pair.  A law hook returns :class:`mcaframe.laws.Law` descriptors: jitted functio
 signature of their family, their parameters and the state they keep.  The core then composes one
 specialised Numba kernel from the laws a scene names (see :mod:`mcaframe.kernel`).
 
-Plugins are discovered through the entry-point group ``mcaframe``; the bundled ones in
-``plugins/mcaframe_plugins`` register exactly the way a third-party package does::
+Plugins are discovered through the entry-point group ``mcaframe``::
 
     [project.entry-points.mcaframe]
     my_laws = "my_package.my_module"     # a module with @hookimpl functions
+
+The bundled ones in ``plugins/mcaframe_plugins`` are declared the same way in mcaframe's
+pyproject.toml and registered by module name (:mod:`mcaframe.registry`); a recipe's
+``[plugins] files`` are registered as plugin modules too.  See docs/plugins.md.
 """
 from __future__ import annotations
 

@@ -129,7 +129,7 @@ class _Ctx:
 # --------------------------------------------------------------------------------------------
 # law checks
 # --------------------------------------------------------------------------------------------
-_SOURCE = re.compile(r"(1[89]|20)\d\d|\bseed\b|source|et al", re.I)
+_SOURCE = re.compile(r"\b(1[5-9]|20)\d\d\b|\bseed\b|source|et al", re.I)
 
 
 def _documented(c: _Ctx):
@@ -283,7 +283,11 @@ def _finite(c: _Ctx):
     n = 0
     for k, q in enumerate(c.law.params):
         for v in _extremes(q, float(c.p[k])):
-            out = np.asarray(_outputs(c, c.with_param(k, v)), float)
+            try:
+                out = np.asarray(_outputs(c, c.with_param(k, v)), float)
+            except Exception as e:  # noqa: BLE001 (ZeroDivisionError and the like)
+                raise _Fail(f"{type(e).__name__} ({e}) at {q.name} = {v:g} (allowed "
+                            f"{q.allowed()})") from None
             _need(np.isfinite(out).all(),
                   f"non-finite output at {q.name} = {v:g} (allowed {q.allowed()})")
             n += 1

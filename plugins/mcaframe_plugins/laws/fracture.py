@@ -1,9 +1,10 @@
 """Fracture laws: when a bond breaks (seed eq. 6).
 
-Both use the *element* stress tensors (seed eq. 3) of the two elements, averaged over the pair
-(equal elements: the plain mean), because the paper compares the stress intensity of the volume
-with sigma_b.  A broken bond becomes an unbonded pair: it keeps interacting by contact, friction
-and adhesion.
+``von_mises`` and ``drucker_prager`` use the *element* stress tensors (seed eq. 3) of the two
+elements, averaged over the pair (equal elements: the plain mean), because the paper compares
+the stress intensity of the volume with sigma_b.  ``pair_von_mises`` and ``energy`` use the
+pair's own half stresses.  A broken bond becomes an unbonded pair: it keeps interacting by
+contact, friction and adhesion.
 """
 import math
 
@@ -83,6 +84,43 @@ DRUCKER_PRAGER = Law(
 )
 
 
+@nb.njit(inline="always")
+def energy_breaks(sa, sb, ta, tb, smi, smj, seqi, seqj, p):
+    gc, d, E, nu = p[0], p[1], p[2], p[3]
+    G = E / (2.0 * (1.0 + nu))
+    # no breaking of a pair in compression (sigma_ij + sigma_ji < 0); the normal terms count in
+    # tension only, the shear terms always
+    if sa + sb < 0.0:
+        return False
+    na = sa if sa > 0.0 else 0.0
+    nb_ = sb if sb > 0.0 else 0.0
+    return 0.5 * (na * na + ta * ta + nb_ * nb_ + tb * tb) >= 2.0 * math.sqrt(3.0) * G * gc / d
+
+
+ENERGY = Law(
+    family="fracture", name="energy",
+    doc="""Energy criterion with mesh regularisation (crack band: Bazant and Oh, Mater. Struct. 16
+    (1983) 155; Hillerborg et al. 1976): a bond breaks when the elastic energy of its two halves
+    reaches its share of the fracture energy, 0.5 (sigma_a^2 + tau_a^2 + sigma_b^2 + tau_b^2)
+    >= 2 sqrt(3) G G_c / d (normal stresses in tension only; a compressed pair does not break).
+    The energy of the two halves, S R (sigma^2 + tau^2) / (4 G) each with S = d h / sqrt(3) and
+    R = d / 2, is then G_c d h / 2: the crack area one bond of a close-packed face carries, so
+    a crack releases G_c per area for every element size d (the strength scales as d^-1/2).
+    Give element_size = the scene's element size.""",
+    params=(
+        Parameter("fracture_energy", "J/m^2", "G_c, the work per crack area", lo=0.0,
+                  lo_open=True),
+        Parameter("element_size", "m", "d: the scene's element size (the regularisation length)",
+                  lo=0.0, lo_open=True),
+        Parameter("youngs_modulus", "Pa", "E (for the shear modulus G = E / (2 (1 + nu)))",
+                  lo=0.0, lo_open=True, material_key="youngs_modulus"),
+        Parameter("poisson_ratio", "1", "nu", lo=-1.0, hi=0.5, lo_open=True, hi_open=True,
+                  material_key="poisson_ratio"),
+    ),
+    functions={"breaks": energy_breaks},
+)
+
+
 @hookimpl
 def mcaframe_fracture_laws():
-    return [VON_MISES, PAIR_VON_MISES, DRUCKER_PRAGER]
+    return [VON_MISES, PAIR_VON_MISES, DRUCKER_PRAGER, ENERGY]
