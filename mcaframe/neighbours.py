@@ -95,8 +95,12 @@ def find_pairs(x, y, rc, Lx, Ly):
                             b = cx + ox2
                             if Ly > 0.0:
                                 a = a % ncy
+                            elif a < 0 or a >= ncy:
+                                continue        # a cell outside the grid was never visited
                             if Lx > 0.0:
                                 b = b % ncx
+                            elif b < 0 or b >= ncx:
+                                continue
                             if a * ncx + b == c2:
                                 dup = True
                     if dup:

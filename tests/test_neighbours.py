@@ -1,0 +1,52 @@
+"""The cell-list pair search against brute force, on grids of every small size.
+
+A cell grid under three cells wide visits some neighbour cells through more than one offset; the
+search must visit each once, and never count a cell outside a non-periodic grid as a visit (that
+dropped the pair of two elements one diameter apart: the grid was 1 x 2 cells).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mcaframe.neighbours import find_pairs
+
+
+def _brute(x, y, rc, Lx, Ly):
+    out = set()
+    for i in range(len(x)):
+        for j in range(i + 1, len(x)):
+            dx, dy = x[j] - x[i], y[j] - y[i]
+            if Lx > 0:
+                dx -= Lx * np.floor(dx / Lx + 0.5)
+            if Ly > 0:
+                dy -= Ly * np.floor(dy / Ly + 0.5)
+            if dx * dx + dy * dy < rc * rc:
+                out.add((i, j))
+    return out
+
+
+def test_two_elements_one_diameter_apart_are_a_pair():
+    d = 25e-6
+    for x, y in (([0.0, d], [0.0, 0.0]), ([0.0, 0.0], [0.0, d]), ([0.0, 0.5 * d], [0.0, 0.87 * d])):
+        pi, pj, r = find_pairs(np.array(x), np.array(y), 1.2 * d, 0.0, 0.0)
+        assert list(zip(pi, pj)) == [(0, 1)]
+        assert r[0] == pytest.approx(np.hypot(x[1] - x[0], y[1] - y[0]))
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("Lx, Ly", [(0.0, 0.0), (4.0, 0.0), (0.0, 4.0), (4.0, 4.0)])
+def test_every_pair_within_the_cutoff_once(seed, Lx, Ly):
+    rng = np.random.default_rng(seed)
+    # boxes from under one cell to several cells wide in each direction
+    w, h = rng.uniform(0.3, 4.0, 2)
+    if Lx:
+        w = Lx
+    if Ly:
+        h = Ly
+    n = int(rng.integers(2, 40))
+    x, y = rng.uniform(0, w, n), rng.uniform(0, h, n)
+    pi, pj, r = find_pairs(x, y, 1.0, Lx, Ly)
+    got = list(zip(pi.tolist(), pj.tolist()))
+    assert len(got) == len(set(got))
+    assert set(got) == _brute(x, y, 1.0, Lx, Ly)
