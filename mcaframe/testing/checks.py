@@ -12,12 +12,12 @@ from ..errors import UserError
 from ..laws import FAMILIES, Law, Parameter
 from ..model import Model, resolve_params
 from ..units import to_si
+from .context import FACE, _Ctx, _Fail, _need  # noqa: F401 (FACE: part of the kit's API)
 
 # the seed paper's rail steel: the [material] a law's material_key parameters read by default
 DEFAULT_MATERIAL = {"density": 7800.0, "youngs_modulus": 206e9, "poisson_ratio": 0.28,
                     "yield_stress": 600e6, "hardening_modulus": 1200e6,
                     "tensile_strength": 920e6}
-FACE = 2.0 / math.sqrt(3.0)      # u = h 2/sqrt(3): the face separation the core hands the law
 
 CHECKS = ("documented", "validated", "pure", "finite_at_extremes", "zero_at_rest", "symmetric",
           "conservative", "stiffness", "hardening_consistent", "monotone", "set_param",
@@ -62,15 +62,6 @@ class LawCheckError(AssertionError):
         self.report = report
 
 
-class _Fail(Exception):
-    pass
-
-
-def _need(cond, msg):
-    if not cond:
-        raise _Fail(msg)
-
-
 # --------------------------------------------------------------------------------------------
 def check_law(law: Law, values: dict | None = None, *, material: dict | None = None,
               scenes: bool = True, parallel: bool = False, context: dict | None = None,
@@ -108,22 +99,6 @@ def check_law(law: Law, values: dict | None = None, *, material: dict | None = N
     if raise_on_failure and report.failed:
         raise LawCheckError(report)
     return report
-
-
-@dataclass
-class _Ctx:
-    law: Law
-    p: np.ndarray                 # the reference parameter array (SI)
-    material: dict
-    values: dict
-
-    def fn(self, name):
-        return self.law.functions[name]
-
-    def with_param(self, k: int, v: float) -> np.ndarray:
-        q = self.p.copy()
-        q[k] = v
-        return q
 
 
 # --------------------------------------------------------------------------------------------

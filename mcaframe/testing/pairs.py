@@ -22,7 +22,7 @@ from ..errors import UnstableTimeStep
 from ..integrator import Integrator
 from ..model import Model, resolve_params
 from ..system import Material, SceneData, System
-from .checks import FACE, _Ctx, _Fail, _need
+from .context import FACE, _Ctx, _Fail, _need
 
 D = 25e-6
 ALL = L.BC_X | L.BC_Y | L.BC_ROT
