@@ -31,7 +31,7 @@ import numpy as np
 from . import layout as L
 from .errors import UnstableTimeStep
 from .kernel import (C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP,
-                     C_SKIN2, C_STOP_BREAK, C_TVISC, N_CTRL)
+                     C_SKIN2, C_STOP_BREAK, C_TVISC, FACE, N_CTRL)
 from .snapshot import Snapshot
 
 DT_LIMIT = 0.5      # stable up to 0.5 d/c_p (hexagonal packing, with rotations)
@@ -106,12 +106,13 @@ class Integrator:
     @staticmethod
     def _check_adhesion_stiffness(system, model, dt, source):
         """A stiff attractive law (Lennard-Jones with a sub-nm equilibrium gap) is a spring of
-        stiffness S k (2/sqrt 3) between two elements; explicit integration needs
-        dt < 2 / omega, omega = sqrt(2 S k (2/sqrt 3) / m).  Refuse a time step above 80 % of that."""
+        stiffness S k FACE between two elements (FACE = 2/sqrt 3, the opening per pair gap the
+        kernel's adhesion law sees, mcaframe.kernel.control); explicit integration needs
+        dt < 2 / omega, omega = sqrt(2 S k FACE / m).  Refuse a time step above 80 % of that."""
         law = model.law("adhesion")
         if law is None or law.stiffness is None:
             return
-        k = float(law.stiffness(model.params["adhesion"])) * 2.0 / math.sqrt(3.0) * system.face_area
+        k = float(law.stiffness(model.params["adhesion"])) * FACE * system.face_area
         m = float(system.E[L.EMASS].min())
         if k <= 0:
             return
@@ -149,12 +150,13 @@ class Integrator:
 
     def _set_all_bonded(self) -> None:
         # every pair bonded: the kernel may take its branch-free loops for this call (FASTB in
-        # step.py; the pairs change only at rebuilds, between calls, or when a bond breaks,
+        # mcaframe/kernel/template/config.py; the pairs change only at rebuilds, between calls, or when a bond breaks,
         # which needs a fracture law, and with one those loops are not compiled)
         self.ctrl[C_ALLB] = 1.0 if bool((self.sys.PI[L.QSTATE] == 1).all()) else 0.0
 
     def _set_chunks(self) -> None:
-        # the parallel kernel cuts each loop into 4 contiguous chunks per thread (step.py)
+        # the parallel kernel cuts each loop into 4 contiguous chunks per thread (the passes of
+        # mcaframe/kernel/template/passes.py)
         self.ctrl[C_NCH] = 4 * nb.get_num_threads()
 
     def compile(self) -> float:

@@ -46,7 +46,8 @@ P_FIELDS = (
     "fx", "fy", "m_a", "m_b",  # this step's force on i and torques on i, j (scratch)
     "visc_n", "visc_t",    # last step's dashpot stresses (for the trapezoidal dissipation)
 )
-PF = {n: k for k, n in enumerate(P_FIELDS)}
+# (the name -> row dict is P_INDEX, not PF: the kernels call the pair float array PF)
+P_INDEX = {n: k for k, n in enumerate(P_FIELDS)}
 (PSA, PSB, PTA, PTB, PEA, PEB, PRP, PNX, PNY, PGAP, PDR, PDPHI, PAREA, PFX, PFY, PMA, PMB, PVN, PVT) = range(len(P_FIELDS))
 
 PI_FIELDS = ("pi", "pj", "state", "sub")

@@ -1,7 +1,8 @@
 """Composition of the MCA step kernel for the laws a scene uses, with an on-disk cache.
 
 :func:`compose` takes the jitted functions of the laws a scene names and returns one specialised
-Numba kernel, ``run_steps`` (the time step itself is in :mod:`mcaframe.step`).  A family that is
+Numba kernel, ``run_steps`` (the time step itself is the template
+:mod:`mcaframe.kernel.template`: one module in six parts, the passes each a function).  A family that is
 switched off (``law = "none"``) is a compile-time constant ``False``: its branch is removed by
 the compiler and costs nothing.  Law *parameters* are runtime arrays, so a sweep over sigma_0,
 mu or K_e never recompiles.
@@ -9,11 +10,12 @@ mu or K_e never recompiles.
 Caching, in two levels:
 
 * in the process: a dict keyed on the law functions and the options that change code;
-* on disk: ``compose`` writes the step template with its configuration block filled in -- the
+* on disk: ``compose`` writes the step template (its parts joined) with its configuration
+  block filled in -- the
   flags, and one ``from <plugin module> import <function>`` line per law -- to
   ``<cache>/kernels/step_<hash>.py`` and imports it; the kernel is compiled with
   ``cache=True``, so a fresh process loads the machine code instead of compiling again.
-  ``<hash>`` covers the template, :mod:`mcaframe.layout`, the source files of the law
+  ``<hash>`` covers the template, :mod:`mcaframe.layout`, :mod:`mcaframe.kernel.control`, the source files of the law
   functions and of the jitted functions and project modules they reach through their globals,
   the switches and the Numba and Python versions, so an edited law, helper or core gets a new
   file (Numba's own cache checks only the timestamp of the file that holds the kernel, not of
@@ -47,10 +49,11 @@ from pathlib import Path
 
 import numba as nb
 
-from . import _numba_cache as _nbc
-from . import layout as _layout
-from . import step as _step
-from .step import (  # noqa: F401  (re-exported: the control vector layout)
+from .. import _numba_cache as _nbc
+from .. import layout as _layout
+from . import control as _control
+from . import template as _template
+from .control import (  # noqa: F401  (re-exported: the control vector layout)
     BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
     C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, N_CTRL, UNBONDED,
 )
@@ -184,7 +187,7 @@ def cache_dir() -> Path:
 
 
 def _build(fams, many, parallel, secant, uniform):
-    template = Path(_step.__file__).read_text(encoding="utf-8")
+    template = _template.source()
     fns = {role: fams[fam][fname] for fam, role, fname in _ROLES if fams[fam] is not None}
     imports = {role: _importable(fn) for role, fn in fns.items()}
     use_disk = os.environ.get("MCAFRAME_KERNEL_CACHE", "1") != "0" and all(imports.values())
@@ -192,6 +195,7 @@ def _build(fams, many, parallel, secant, uniform):
         source = _specialise(template, _config(fams, many, parallel, secant, uniform, imports, True))
         h = hashlib.sha256(source.encode())
         h.update(Path(_layout.__file__).read_bytes())
+        h.update(Path(_control.__file__).read_bytes())
         for path in sorted(_source_files(fns.values())):
             h.update(path.encode())
             h.update(Path(path).read_bytes())

@@ -1,0 +1,22 @@
+"""Constants shared by the step kernel and the Python side: the pair states, the face factor,
+the boundary groups and the layout of the control vector ``ctrl`` (runtime scalars that the
+integrator sets before each kernel call)."""
+import math
+
+BONDED, UNBONDED = 1, 2     # pair states (PI[QSTATE]); 0: not interacting
+FIXED, DRIVEN = 1, 2        # element groups whose reactions are summed
+
+# An unbonded pair's opening u between two elements across a close-packed face is the pair gap
+# h times FACE (the pairs across such a face are inclined at 60 degrees), so that a face has an
+# adhesion law's range, peak traction and work per area.  The one definition of the factor
+# 2/sqrt(3): the kernel and the integrator's stiffness check use it.
+FACE = 2.0 / math.sqrt(3.0)
+
+# control vector (runtime scalars)
+(C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK,
+ C_NCH, C_ALLB) = range(12)
+N_CTRL = 12
+
+# pairs or elements per block of passes 2, 4 and 7 (6 scratch rows of 4 KiB per chunk: they stay
+# in L1)
+KBLK = 512

@@ -1,0 +1,385 @@
+"""Step template, part 4 of 6: the per-element and per-pair cores of the passes -- the
+mean-stress sweep, the elastic trial of a pair, the element stress with the plastic return,
+and the plastic scaling and fracture of a pair.  Each is written once; UNIFORM (one material
+and one element size, constants of the call) selects its coefficients at compile time."""
+# >>> part header
+from mcaframe.kernel.template.contact import *  # noqa: F403
+# <<< part header
+
+
+@nb.njit(inline="always")
+def _sigma(s, G, de, A, ds):
+    """A half's normal stress after a strain increment de and a mean-stress increment ds
+    (sigma += 2 G de + A dsigma_m)."""
+    return s + (2.0 * G * de + A * ds)
+
+
+# ---- pass 3: the mean-stress increment of element i -------------------------------------------
+@nb.njit(inline="always")
+def _sweep_uniform(E, PI, PF, MAT, off, adj, i, it, n_iter, src, dst, allb, k0, c0, A0, kd0, w0,
+                   iw0, inv2G0):
+    """Sweep ``it`` for element i of a UNIFORM scene: c, 2G/R and A are constants (sum first,
+    scale once)."""
+    q = 0.0
+    qdr = 0.0
+    ssrc = 0.0
+    nb_ = 0
+    # (two loops, not one with both branches: -11 % for the pass)
+    if it != 1:
+        # (sweep 1 takes q from the predictor, below)
+        for k in range(_u(off[i]), _u(off[i + 1])):
+            p, side = _adjacent(adj, k)
+            # (all bonded, see FASTB: every pair touches)
+            if not (FASTB and allb) and not _touching(PI, p):
+                continue
+            qdr += PF[PDR, p]
+            if not EQUAL_HALVES:
+                dsab = PF[PSB, p] - PF[PSA, p]
+                q += dsab if side == 0 else -dsab
+            nb_ += 1
+    if it > 0:
+        for k in range(_u(off[i]), _u(off[i + 1])):
+            if not (FASTB and allb):
+                p, side = _adjacent(adj, k)
+                if not _touching(PI, p):
+                    continue
+            ssrc += E[src, _u(adj[1, k])]
+            if it == 1:
+                nb_ += 1
+    q += k0 * qdr
+    nmiss = NC - nb_
+    kd = kd0
+    if nmiss > 0:
+        kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
+    if it == 0:
+        # predictor: neighbours assumed to change their mean stress like this element (exact
+        # for homogeneous deformation); with equal neighbours their terms cancel
+        dsm = kd * c0 * q
+    else:
+        # sweep 1 reads the predictor kd c0 q of this element from its source buffer (the
+        # buffer sweep 0 wrote)
+        pre = E[src, i] if it == 1 else kd * c0 * q
+        if nmiss == 0:
+            dsm = (pre + w0 * ssrc) * iw0
+        else:
+            dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+    E[dst, i] = dsm
+    if it == n_iter - 1 and not STRESS_EACH_STEP:
+        # sigma_zz follows the mean-stress increment (plane strain; here when pass 5 does not
+        # run every step)
+        E[ESZZ, i] += MAT[0, MZZ] * dsm
+
+
+@nb.njit(inline="always")
+def _sweep_general(E, EI, PI, PF, MAT, off, adj, i, it, n_iter, src, dst):
+    """Sweep ``it`` for element i: dsm_i = Km_i dtheta_i(de_ij(dsm_i, dsm_j)) with the
+    free-surface correction; sweep 0 is the predictor."""
+    mi = _u(EI[IMAT, i])
+    Gi = MAT[mi, MG]
+    Ai = MAT[mi, MA]
+    Ki = MAT[mi, MKM]
+    Ri = E[ERAD, i]
+    num = 0.0
+    csum = 0.0
+    nb_ = 0
+    for k in range(_u(off[i]), _u(off[i + 1])):
+        p, side = _adjacent(adj, k)
+        if not _touching(PI, p):
+            continue
+        j = _u(adj[1, k])
+        s_own = _side(PF, p, side, PSA, RSB)
+        s_oth = _side(PF, p, side, RSB, PSA)
+        mj = _u(EI[IMAT, j])
+        Gj = MAT[mj, MG]
+        Rj = E[ERAD, j]
+        c = 1.0 / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+        num += c * (s_oth - s_own + 2.0 * Gj * PF[PDR, p] / Rj)
+        if it == 0:
+            # predictor: neighbours assumed to change their mean stress like this element
+            # (exact for homogeneous deformation)
+            csum += c * (Ai - MAT[mj, MA])
+        else:
+            num += c * MAT[mj, MA] * E[src, j]
+            csum += c * Ai
+        nb_ += 1
+    nmiss = NC - nb_
+    if nmiss < 0:
+        nmiss = 0
+    D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
+    kd = Ki / D
+    dsm = kd * num / (1.0 + kd * csum)
+    E[dst, i] = dsm
+    if it == n_iter - 1 and not STRESS_EACH_STEP:
+        E[ESZZ, i] += MAT[mi, MZZ] * dsm
+
+
+# ---- pass 4: the elastic trial of a touching pair ---------------------------------------------
+@nb.njit(inline="always")
+def _pair_trial(E, EI, PF, MAT, p, i, j, dr, dt, G0, A0, R0, c0, k0, invR0, inv2G0, ivd0):
+    """The strain increment split between the halves by force equality (section 2.1),
+    sigma += 2 G de + A dsigma_m, the shear split (2.2) with tau = 2 G gamma.  Stores the
+    halves' strains; returns the trial stresses, the lever arms, the shear displacement dl and
+    the coefficients the contact rules and the dashpot need."""
+    dsi = E[EDSM, i] if MANY else 0.0
+    dsj = E[EDSM, j] if MANY else 0.0
+    sa = PF[PSA, p]
+    sb = PF[RSB, p]
+    if UNIFORM:
+        Gi = G0
+        Gj = G0
+        Ai = A0
+        Aj = A0
+        Ri = R0
+        Rj = R0
+        dea = (sb - sa + k0 * dr + A0 * (dsj - dsi)) * c0
+        deb = dr * invR0 - dea
+        h2Gj = inv2G0
+        ivd = ivd0
+    else:
+        mi = _u(EI[IMAT, i])
+        mj = _u(EI[IMAT, j])
+        Gi = MAT[mi, MG]
+        Gj = MAT[mj, MG]
+        Ai = MAT[mi, MA]
+        Aj = MAT[mj, MA]
+        Ri = E[ERAD, i]
+        Rj = E[ERAD, j]
+        dea = (sb - sa + 2.0 * Gj * dr / Rj + Aj * dsj - Ai * dsi) / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+        deb = (dr - Ri * dea) / Rj
+        h2Gj = 0.5 / Gj
+        ivd = 1.0 / ((Ri + Rj) * dt)
+    sa = _sigma(sa, Gi, dea, Ai, dsi)
+    sb = _sigma(sb, Gj, deb, Aj, dsj)
+    qa, qb = _add_half_strains(PF, p, dea, deb, Ri, Rj)
+    dl = PF[PRP, p] * PF[PDPHI, p] - (qa * E[EOM, i] + qb * E[EOM, j]) * dt
+    ta = PF[PTA, p]
+    tb = PF[RTB, p]
+    dga = (qb * (tb - ta) + 2.0 * Gj * dl) / (2.0 * (Gi * qb + Gj * qa))
+    dgb = (ta - tb + 2.0 * Gi * dga) * h2Gj    # equal shear stresses of the halves
+    ta += 2.0 * Gi * dga
+    tb += 2.0 * Gj * dgb
+    if EQUAL_HALVES:
+        sb = sa    # (equal in exact arithmetic; one value, no round-off between them)
+        tb = ta
+    return sa, sb, ta, tb, qa, qb, dl, Gi, Gj, Ri, ivd
+
+
+# ---- pass 5: element stress, mean stress, von Mises, plastic return ---------------------------
+@nb.njit(inline="always")
+def _radial_return(seq, sy, ep, Gi, pl_p):
+    """Plastic strain increment of the radial return with hardening from the yield stress sy
+    at ep: seq - 3G dep = sigma_y(ep + dep) (Newton refinement for nonlinear hardening)."""
+    dep = (seq - sy) / (3.0 * Gi + hard_fn(ep, pl_p))
+    for _ in range(3):
+        f = seq - 3.0 * Gi * dep - yield_fn(ep + dep, pl_p)
+        dep += f / (3.0 * Gi + hard_fn(ep + dep, pl_p))
+    if dep < 0.0:
+        dep = 0.0
+    return dep
+
+
+@nb.njit(inline="always")
+def _element_stress(E, EI, PF, PI, MAT, KR, off, adj, pl_p, i, rv0, S0):
+    """Seed eq. 3 for element i, its mean and von Mises stresses, the free-surface strain,
+    and the plastic return (the factor M_i that pass 6 applies to the element's halves).
+    Returns the plastic dissipation and the cross term of the adhesion release (see
+    open_update)."""
+    mi = _u(EI[IMAT, i])
+    Gi = MAT[mi, MG]
+    Ri = E[ERAD, i]
+    rv = rv0 if UNIFORM else Ri * MAT[mi, MRHO] / E[EMASS, i]     # R_i / volume_i
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    ssum = 0.0
+    esum = 0.0
+    nb_ = 0
+    t_s = 0.0      # sums over the halves that the plastic return scales
+    t_s2 = 0.0
+    t_t2 = 0.0
+    t_n = 0
+    srw = 0.0      # S R of this element's halves (equal for all its pairs)
+    rsum = 0.0     # mean-stress changes of the halves released in pass 4
+    rsq = 0.0
+    rw = 0.0
+    for k in range(_u(off[i]), _u(off[i + 1])):
+        p, side = _adjacent(adj, k)
+        st = PI[QSTATE, p]
+        if st != BONDED and st != UNBONDED:
+            continue
+        s = _side(PF, p, side, PSA, RSB)
+        tau = _side(PF, p, side, PTA, RTB)
+        # seed eq. 3 with the outward normal n = +-(nx, ny) and t = (-n_y, n_x): the products
+        # below are even in the sign of n; the tensor is symmetrised
+        nx = PF[PNX, p]
+        ny = PF[PNY, p]
+        nxx = nx * nx
+        nyy = ny * ny
+        nxy = nx * ny
+        w = S0 if UNIFORM else PF[PAREA, p]
+        sxx += w * (s * nxx - tau * nxy)
+        syy += w * (s * nyy + tau * nxy)
+        sxy += w * (s * nxy + 0.5 * tau * (nxx - nyy))
+        ssum += s
+        if ADH and MANY and st == UNBONDED:
+            dlt = KR[0, p] if side == 0 else KR[1, p]
+            rsum += dlt
+            rsq += dlt * dlt
+            rw = Ri * w
+        if st == BONDED or PI[QSUB, p] == TOUCHING:
+            e_own = _side(PF, p, side, PEA, PEB)
+            esum += e_own
+            nb_ += 1
+            if PLAST:
+                t_s += s
+                t_s2 += s * s
+                t_t2 += (1.0 + e_own) * tau * tau    # shear lever arm q = R (1 + eps)
+                t_n += 1
+                srw = Ri * w
+    e_relx = 0.0
+    if ADH and MANY and rsq > 0.0:
+        # the release of pass 4 booked each half with the mean stress before the step;
+        # together they change sigma_m by rsum, and the energy -(S R A / (4 G w_p)) sigma_m^2
+        # by the cross term as well (exact: (rsum^2 - rsq) times that factor)
+        e_relx = rw * MAT[mi, MA] / (4.0 * Gi * MAT[mi, MWP]) * (rsum * rsum - rsq)
+    sxx *= rv
+    syy *= rv
+    sxy *= rv
+    if MANY and STRESS_EACH_STEP:
+        E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]    # (else added in pass 3)
+    szz = E[ESZZ, i]
+    sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz
+    m3 = (sxx + syy + szz) / 3.0
+    dxx = sxx - m3
+    dyy = syy - m3
+    dzz = szz - m3
+    seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
+    M = 1.0
+    e_plas = 0.0
+    if PLAST:
+        ep = E[EEPS, i]
+        sy = yield_fn(ep, pl_p)
+        if seq > sy:
+            dep = _radial_return(seq, sy, ep, Gi, pl_p)
+            snew = seq - 3.0 * Gi * dep
+            M = snew / seq
+            # dissipation = drop of the many-body elastic energy (see
+            # Integrator.elastic_energy) when the halves and sigma_zz are scaled
+            s2new = (t_n * sm * sm + 2.0 * sm * M * (t_s - t_n * sm)
+                     + M * M * (t_s2 - 2.0 * sm * t_s + t_n * sm * sm))
+            szz_new = sm + M * (szz - sm)
+            # the mean stress changes where the element lacks neighbours
+            ssum_new = ssum - t_s + t_n * sm + M * (t_s - t_n * sm)
+            sm_new = MAT[mi, MWP] * ssum_new + MAT[mi, MWZ] * szz_new
+            e_plas = srw / (4.0 * Gi) * (t_s2 + t_t2 - s2new - M * M * t_t2
+                                         + MAT[mi, MWZ] / MAT[mi, MWP] * (szz * szz - szz_new * szz_new)
+                                         - MAT[mi, MA] / MAT[mi, MWP] * (sm * sm - sm_new * sm_new))
+            E[EEPS, i] = ep + dep
+            E[ESZZ, i] = szz_new
+            sxx = m3 + M * (sxx - m3)
+            syy = m3 + M * (syy - m3)
+            sxy = M * sxy
+            seq = snew
+    E[EMSC, i] = M
+    E[ESXX, i] = sxx
+    E[ESYY, i] = syy
+    E[ESXY, i] = sxy
+    E[ESM, i] = sm
+    E[ESEQ, i] = seq
+    if nb_ < NC:
+        ef = (0.5 * NC * sm / MAT[mi, MKM] - esum) / (NC - nb_)
+        E[EEFREE, i] = min(max(ef, -0.2), 0.2)
+    else:
+        E[EEFREE, i] = 0.0
+    return e_plas, e_relx
+
+
+# ---- pass 6: plastic scaling of a pair's halves, fracture, pair force -------------------------
+@nb.njit(inline="always")
+def _half_energy(S, R, G, s, t):
+    """Elastic energy of a half with stresses s, t (volume S R)."""
+    return S * R * ((s * s + t * t) / (4.0 * G))
+
+
+@nb.njit(inline="always")
+def _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, p, tvisc, G0, R0, S0):
+    """Pass 6 on pair p: the plastic scaling of the halves of yielded elements (then the
+    contact rules again for a touching unbonded pair), the fracture check turning a bond into
+    an unbonded pair (just_broken), and the pair force.  Returns (1 if the bond broke,
+    fracture energy)."""
+    st = PI[QSTATE, p]
+    i, j = _ends(PI, p)
+    S = S0 if UNIFORM else PF[PAREA, p]
+    sa = PF[PSA, p]
+    sb = PF[RSB, p]
+    ta = PF[PTA, p]
+    tb = PF[RTB, p]
+    # written out, not _touching(PI, p): with the helper inlined here the serial elastic step
+    # measured 30 % slower (bench_passes / A-B of the two templates)
+    touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+    if st != BONDED and st != UNBONDED:
+        PF[PFX, p] = 0.0
+        PF[PFY, p] = 0.0
+        PF[PMA, p] = 0.0
+        PF[PMB, p] = 0.0
+        return 0, 0.0
+    if UNIFORM:
+        Gi = G0
+        Gj = G0
+        Ri = R0
+        Rj = R0
+    else:
+        Gi = MAT[EI[IMAT, i], MG]
+        Gj = MAT[EI[IMAT, j], MG]
+        Ri = E[ERAD, i]
+        Rj = E[ERAD, j]
+    changed = False
+    broke = 0
+    e_frac = 0.0
+    Mi = E[EMSC, i] if PLAST else 1.0
+    Mj = E[EMSC, j] if PLAST else 1.0
+    if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
+        # an element yielded this step: its halves' deviators are scaled (pass 5)
+        changed = True
+        smi = E[ESM, i]
+        smj = E[ESM, j]
+        sa = smi + Mi * (sa - smi)
+        sb = smj + Mj * (sb - smj)
+        ta *= Mi
+        tb *= Mj
+        if st == UNBONDED:
+            cap = sticking_limit(EI, i, j, ctrl, ad_p)
+            if sa > cap or sb > cap:
+                sa = min(sa, cap)
+                sb = min(sb, cap)
+            ta, tb, _ = friction(sa, sb, ta, tb, Gi, Gj, 0.0, 0.0, S, fc_p)
+    if FRAC and st == BONDED:
+        if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+            changed = True
+            broke = 1
+            e0 = _half_energy(S, Ri, Gi, sa, ta) + _half_energy(S, Rj, Gj, sb, tb)
+            PI[QSTATE, p] = UNBONDED
+            sa, sb, ta, tb, opened = just_broken(sa, sb, ta, tb,
+                                                 sticking_limit(EI, i, j, ctrl, ad_p), fc_p)
+            if opened:
+                # a crack opens: gap from zero, traction of the adhesion law
+                PI[QSUB, p] = OPEN
+                PF[PGAP, p] = 0.0
+            else:
+                PI[QSUB, p] = TOUCHING
+            e_frac = e0 - (_half_energy(S, Ri, Gi, sa, ta) + _half_energy(S, Rj, Gj, sb, tb))
+    if changed:
+        _store_halves(PF, p, sa, sb, ta, tb)
+    sbar = 0.5 * (sa + sb)
+    tbar = 0.5 * (ta + tb)
+    if tvisc > 0.0 and touching:
+        # the pair dashpot's stresses (pass 4)
+        sbar += PF[PVN, p]
+        tbar += PF[PVT, p]
+    _pair_force(PF, p, S, sbar, tbar, Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]))
+    return broke, e_frac
+
+
+# >>> part footer
+__all__ = [n for n in dir() if not n.startswith("__")]
+# <<< part footer

@@ -1,0 +1,120 @@
+"""Step template, part 6 of 6: ``run_steps``, the time step as a short loop over the passes.
+
+``run_steps`` advances the state by up to ``nsteps`` time steps.  The families that are off
+(``law = "none"``) are compile-time ``False`` and their branches are removed; law *parameters*
+are runtime arrays.
+
+One time step (seed eqs. 1-6; ``shared/reference/mca_formalism.md`` sections 2-8), one function
+per pass (part 5, ``passes.py``):
+
+1. ``drift``: half kick, drift (velocity Verlet for translation and rotation), boundary
+   velocities;
+2. ``kinematics``: pair length change ``dr``, axis rotation ``dphi`` (minimum image in x, y);
+3. ``mean_stress``: mean-stress increment ``dsm_i`` of every element from
+   ``dsm_i = Km_i * dtheta_i(de_ij(dsm_i, dsm_j))`` with the free-surface correction (section
+   3.3): a predictor that assumes the neighbours' increments equal the element's own (exact for
+   homogeneous deformation), then ``n_iter - 1`` block-Jacobi corrector sweeps;
+4. ``pair_update``: the strain increment is split between the halves by force equality
+   (section 2.1), ``sigma_ij += 2 G de_ij + A dsm_i``, shear split (2.2) with ``tau = 2 G gamma``
+   (tensorial gamma; equivalent to the paper's ``tau = G gamma_eng``); unbonded pairs follow the
+   contact model (part 3, ``contact.py``): compression only, tension up to the adhesion
+   traction, friction limit; the pair dashpot; without plasticity and fracture laws, also the
+   pair forces and torques;
+5. ``element_stress``: element stress tensor (seed eq. 3), mean stress, von Mises stress;
+   plastic return (plasticity law) giving the factor that scales the element's pair-stress
+   deviators and sigma_zz (Wilkins).  Without plasticity, fracture and adhesion laws nothing in
+   the step reads these, and the pass runs on the last step of a call only
+   (``STRESS_EACH_STEP``);
+6. ``scale_break``: with a plasticity or fracture law, the scaling of the yielded elements'
+   halves, the fracture check (fracture law) turning bonds into unbonded pairs, the pair forces
+   and torques;
+7. ``gather_kick``: gather forces per element (CSR, no atomics), second half kick, work; fused
+   with it, pass 1 of the next step.  With 2 mean-stress sweeps a step is thus 7 loops (6
+   without plasticity and fracture; 5 also without adhesion, pass 5 then running on a call's
+   last step only), plus one drift loop at the start of each call.  Without plasticity the
+   pair halves are kept as one copy (``EQUAL_HALVES``), copied to the j-half rows at the end
+   (``copy_halves``); when also every pair is bonded (``FASTB``), passes 3 and 4 skip the
+   contact states.  The reactions are summed once per call (``reactions``).
+
+(Writing the forces in pass 4 for every scene, and leaving pass 6 only the pairs it changes,
+measured 5 % slower on the asperity scene, so pass 6 keeps them when it runs.)
+"""
+# >>> part header
+from mcaframe.kernel.template.passes import *  # noqa: F403
+# <<< part header
+
+
+@nb.njit(**JIT)
+def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p, ad_p, fc_p,
+              acc):
+    """Advance up to ``nsteps`` steps; return the number done (stops early when an element
+    moved more than half the Verlet skin since the last neighbour rebuild, or a bond broke
+    and ``ctrl`` asks for event frames)."""
+    N = E.shape[1]
+    P = PF.shape[1]
+    tr = ctrl[C_RAMP]
+    done = 0
+    if N == 0:
+        return nsteps
+    # the chunk count comes in ctrl: nb.get_num_threads() here would stop Numba caching the
+    # kernel on disk
+    nch = max(int(ctrl[C_NCH]), 1) if PARALLEL else 1
+    # every pair bonded (see FASTB; set by the integrator before each call: a check here
+    # would be one more parallel region)
+    allb = FASTB and ctrl[C_ALLB] > 0.5
+    # scratch rows of passes 2, 4 and 7, one allocation per call (a call runs up to an output
+    # row of steps); with an adhesion law, KR carries each half's mean-stress change released
+    # in pass 4, which pass 5 books per element
+    KT = np.empty((nch, 6, KBLK))
+    KR = np.empty((2, P if ADH else 0))
+    moved = 0
+    for step in range(nsteps):
+        # time from the step count, so any chunking of a run gives the same numbers
+        t = (step0 + step) * dt
+        th_full = _ramp(t + dt, tr)
+        if step == 0:
+            moved = drift(E, EI, ctrl, dt, _ramp(t + 0.5 * dt, tr), nch)
+        kinematics(E, PI, PF, KT, KR, ctrl, nch)
+        if MANY:
+            mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb)
+        e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl,
+                                                           ad_p, fc_p, dt, nch, allb)
+        acc[ADAMP] += e_damp
+        acc[ACONT] += e_cont
+        acc[AFRIC] += e_fric
+        acc[AADH] += e_adh
+        acc[AREL] += e_rel
+        # (the step is known to be the call's last here unless a bond breaks in pass 6, which
+        # needs a fracture law, and then pass 5 runs every step)
+        if STRESS_EACH_STEP or step == nsteps - 1 or moved > 0:
+            e_plas, e_relx = element_stress(E, EI, PF, PI, MAT, KR, off, adj, ctrl, pl_p, dt,
+                                            nch)
+            acc[APLAS] += e_plas
+            acc[AREL] += e_relx
+        nbroken = 0
+        if not FORCES_IN_4:
+            nbroken, e_frac = scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, dt, nch)
+            acc[ABROKEN] += nbroken
+            acc[AFRAC] += e_frac
+        # the last step of this call: no drift of the next step
+        last = step == nsteps - 1 or moved > 0 or (nbroken > 0 and ctrl[C_STOP_BREAK] > 0.5)
+        # the next step's half-step time, computed as that step computes it (chunking-exact)
+        th_next = _ramp((step0 + step + 1) * dt + 0.5 * dt, tr)
+        moved_next, wint, wext, wdrag = gather_kick(E, EI, PF, MAT, off, adj, KT, ctrl, dt,
+                                                    th_full, th_next, last, nch)
+        acc[AWINT] += wint
+        acc[AWEXT] += wext
+        acc[ADAMP] += wdrag
+        done += 1
+        if last:
+            break
+        moved = moved_next
+    if EQUAL_HALVES:
+        copy_halves(PF, nch)
+    reactions(E, EI, acc)
+    return done
+
+
+# >>> part footer
+__all__ = [n for n in dir() if not n.startswith("__")]
+# <<< part footer
