@@ -1,0 +1,201 @@
+"""One conformance suite over the kernel's variants (OpenMM style: one expectation, every
+implementation).
+
+The step is compiled per law combination and flag (serial or parallel, UNIFORM or general
+coefficients, float64 or float32 storage), and takes the all-bonded rows (FASTB) or the loops
+with the contact states at run time.  The physics is the same in every variant, so on one
+small system the states must agree -- to the bit where the arithmetic is the same by
+construction, to round-off where the order of operations differs, to float32 rounding for
+float32 storage -- and each variant must close the energy balance (the work of the driven
+rows equals the change of kinetic and elastic energy plus what the dashpot dissipated).
+
+Tolerances (d the element size, s_max the largest pair stress):
+
+* serial = parallel: the same per-element and per-pair arithmetic, only the energy sums are
+  reduced in another order: element and pair states bit-equal; energies to 1e-10 relative
+  (all laws on: states to 1e-12 relative, since the break decisions see the same values);
+* all-bonded rows = contact-state loops = general coefficients: positions to 1e-12 d,
+  stresses to 1e-10 s_max;
+* a law that never acts (strength never reached, friction or adhesion without unbonded pairs)
+  changes nothing beyond round-off (friction: nothing at all, its code is not reached);
+* float32 storage: displacements to (steps + 1) ulp of the positions; energies and the
+  driven rows' reaction to 2 %, the mean shear stress to 1e-3 of its largest value (the
+  local pair stresses differ by up to ~20 % at these small strains, see the test);
+* energy balance: residual below 1e-3 (float32: 5e-3) of the work done (the work of the
+  pair forces is booked by the trapezoidal rule; ~1e-4 here).
+
+Compile cost is kept low: the serial kernels are those other tests compile too (elastic; one
+law family each, as in test_kernel_paths, test_pair_fracture, test_friction, test_adhesion;
+the asperity recipe's five families, as in test_asperity), the new ones are the elastic
+parallel kernel (the path behind the 40k-element speed figure) and the float32 elastic one.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from mcaframe import layout as L
+from mcaframe.kernel import C_ALLB
+from mcaframe.system import Material, System
+
+from conftest import DY, STEEL, _make_integrator, scene_from_points, strip_points
+
+NCOL, NROW = 16, 12
+NEVER = 1e15                 # a strength or yield stress never reached
+STEPS = (1, 99, 200)         # three calls (the state is handed over between them)
+
+
+def strip(dtype=np.float64, two_materials=False):
+    """A strip periodic in x, its two lowest rows driven at (2, 0.5) m/s, the rest free."""
+    pts, Lx = strip_points(NCOL, NROW)
+    n = len(pts)
+    low = pts[:, 1] < 1.5 * DY
+    bcmask = np.where(low, L.BC_X | L.BC_Y | L.BC_ROT, 0)
+    bcv = np.zeros((n, 2))
+    bcv[low] = (2.0, 0.5)
+    s = System(scene_from_points(pts, box=(Lx, 0.0), bcmask=bcmask, bcv=bcv,
+                                 group=np.where(low, 2, 0)), plane="strain", dtype=dtype)
+    if two_materials:
+        # two identical materials: the general coefficients (per-pair lookups and divisions)
+        s.scene.materials = [Material(STEEL["rho"], STEEL["E"], STEEL["nu"])] * 2
+        s.MAT = np.vstack([s.MAT, s.MAT])
+        s.EI[L.IMAT] = (s.E[L.EX] > s.E[L.EX].mean()).astype(s.EI.dtype)
+    return s
+
+
+def run(s, laws=None, parallel=False, contact_loops=False, steps=STEPS, **kw):
+    it = _make_integrator(s, laws, damping=0.1, parallel=parallel, **kw)
+    if contact_loops:
+        # the loops with the contact states, on the same all-bonded system
+        it._set_all_bonded = lambda: it.ctrl.__setitem__(C_ALLB, 0.0)
+    nthreads = numba.get_num_threads()
+    if parallel:
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    try:
+        for n in steps:
+            it.advance(n)
+    finally:
+        numba.set_num_threads(nthreads)
+    return it
+
+
+def assert_balance(it, rel):
+    e = it.energies()
+    assert e["external_work"] > 0.0
+    assert abs(e["balance_residual"]) < rel * e["external_work"], e
+
+
+def assert_same_state(a, b, pos=1e-12, stress=1e-10):
+    sa, sb = a.sys, b.sys
+    smax = float(np.abs(sa.PF[L.PSA]).max())
+    assert sa.E[L.ESEQ].max() > 1e6                        # the strip is loaded
+    for f in (L.EX, L.EY):
+        np.testing.assert_allclose(sb.E[f], sa.E[f], rtol=0, atol=pos * sa.d)
+    np.testing.assert_allclose(sb.E[L.ETH], sa.E[L.ETH], rtol=0, atol=pos)
+    for f in (L.PSA, L.PSB, L.PTA, L.PTB):
+        np.testing.assert_allclose(sb.PF[f], sa.PF[f], rtol=0, atol=stress * smax)
+    np.testing.assert_allclose(sb.E[L.ESEQ], sa.E[L.ESEQ], rtol=0, atol=stress * smax)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The elastic strip on the serial all-bonded rows (UNIFORM, FASTB)."""
+    it = run(strip())
+    assert (it.sys.PI[L.QSTATE] == 1).all() and it.uniform and it.ctrl[C_ALLB] == 1.0
+    assert_balance(it, 1e-3)
+    return it
+
+
+@pytest.mark.parametrize("variant", ["contact_loops", "general"])
+def test_elastic_paths_agree(reference, variant):
+    it = run(strip(two_materials=variant == "general"), contact_loops=variant == "contact_loops")
+    assert it.uniform is (variant != "general")
+    assert_same_state(reference, it)
+    assert_balance(it, 1e-3)
+
+
+@pytest.mark.parametrize("contact_loops", [False, True], ids=["all_bonded", "contact_loops"])
+def test_parallel_elastic_equals_serial(reference, contact_loops):
+    """The parallel elastic kernel (2 threads; the all-bonded rows and the contact-state
+    loops) gives the serial state to the bit."""
+    ser = reference if not contact_loops else run(strip(), contact_loops=True)
+    par = run(strip(), parallel=True, contact_loops=contact_loops)
+    np.testing.assert_array_equal(par.sys.E, ser.sys.E)
+    np.testing.assert_array_equal(par.sys.PF, ser.sys.PF)
+    e0, e1 = ser.energies(), par.energies()
+    for k in ("kinetic", "elastic", "external_work", "damping_dissipation"):
+        assert e1[k] == pytest.approx(e0[k], rel=1e-10, abs=1e-30)
+    assert par.reactions()["driven_fy"] == pytest.approx(ser.reactions()["driven_fy"], rel=1e-10)
+
+
+def test_float32_storage_follows_float64(reference):
+    """float32 storage rounds every position once per drift, by up to half an ulp of |x|
+    (3e-11 m at 0.4 mm, against a step's displacement of 5e-9 m): the displacements follow
+    float64's to (steps + 1) ulp.  The pair stresses, from the differences of neighbours'
+    positions at these small strains, differ locally by up to ~20 % of s_max (measured), so
+    the stress state is checked through what averages that out: the energies, the driven
+    rows' reaction, the mean shear stress."""
+    it = run(strip(np.float32))
+    a, b = reference.sys, it.sys
+    assert b.E.dtype == np.float32 and b.PF.dtype == np.float32
+    for f, col in ((L.EX, 0), (L.EY, 1)):
+        ua = a.E[f] - a.scene.x[:, col]
+        ub = b.E[f].astype(np.float64) - b.scene.x[:, col]
+        ulp = float(np.spacing(np.float32(np.abs(a.E[f]).max())))
+        np.testing.assert_allclose(ub, ua, rtol=0, atol=(sum(STEPS) + 1) * ulp)
+    ea, eb = reference.energies(), it.energies()
+    for k in ("kinetic", "elastic", "external_work", "damping_dissipation"):
+        assert eb[k] == pytest.approx(ea[k], rel=2e-2), k
+    assert it.reactions()["driven_fx"] == pytest.approx(reference.reactions()["driven_fx"], rel=2e-2)
+    sxy = a.E[L.ESXY]
+    assert b.E[L.ESXY].astype(np.float64).mean() == pytest.approx(sxy.mean(),
+                                                                   abs=1e-3 * np.abs(sxy).max())
+    assert_balance(it, 5e-3)
+
+
+@pytest.mark.parametrize("family, law", [
+    ("fracture", {"law": "pair_von_mises", "tensile_strength": NEVER}),
+    ("friction", {"law": "coulomb", "coefficient": 0.5}),
+    ("adhesion", {"law": "dugdale", "stress": 460e6, "range": 1e-9}),
+])
+def test_a_law_family_that_never_acts_changes_nothing(reference, family, law):
+    """With the family on but never acting (the plasticity family: test_kernel_paths), the
+    state is the elastic one: friction and adhesion act on unbonded pairs only, and the strip
+    has none; the strength is never reached.  The kernels differ (fracture: the stresses and
+    pass 6 every step, no all-bonded rows; adhesion: the stresses every step)."""
+    it = run(strip(), {family: law})
+    assert (it.sys.PI[L.QSTATE] == 1).all()
+    if family == "friction":
+        np.testing.assert_array_equal(it.sys.E[L.EX], reference.sys.E[L.EX])
+        np.testing.assert_array_equal(it.sys.PF[L.PSA], reference.sys.PF[L.PSA])
+    assert_same_state(reference, it, stress=1e-9)
+    assert_balance(it, 1e-3)
+
+
+ALL_LAWS = {   # the asperity recipe's five families (its kernels, serial and parallel)
+    "plasticity": {"law": "wilkins", "yield_stress": 150e6, "hardening_modulus": 2e9},
+    "fracture": {"law": "von_mises", "tensile_strength": 200e6},
+    "friction": {"law": "coulomb", "coefficient": 0.3},
+    "adhesion": {"law": "dugdale", "stress": 100e6, "range": 1e-9},
+}
+
+
+def test_parallel_all_laws_equals_serial():
+    """All five families on, a strong shear that yields and breaks bonds: the parallel state
+    equals the serial one (same arithmetic per element and pair), the same bonds break."""
+    out = []
+    for parallel in (False, True):
+        s = strip()
+        y = s.E[L.EY]
+        s.E[L.EVX] = 60.0 * (y - y.min()) / np.ptp(y)
+        out.append(run(s, ALL_LAWS, parallel=parallel, steps=(150, 150)))
+    a, b = out
+    assert a.sys.E[L.EEPS].max() > 1e-3 and a.acc[L.ABROKEN] > 0
+    assert b.acc[L.ABROKEN] == a.acc[L.ABROKEN]
+    np.testing.assert_array_equal(b.sys.PI, a.sys.PI)
+    for f in (L.EX, L.EY, L.EVX, L.ESEQ, L.EEPS):
+        np.testing.assert_allclose(b.sys.E[f], a.sys.E[f], rtol=1e-12,
+                                   atol=1e-12 * np.abs(a.sys.E[f]).max())
+    for k in ("plastic_dissipation", "fracture_energy", "external_work"):
+        assert b.energies()[k] == pytest.approx(a.energies()[k], rel=1e-10)
