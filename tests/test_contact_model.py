@@ -241,3 +241,51 @@ def test_bond_breaking_in_compression_keeps_the_friction_limit(ns):
         half_energy(300e6, 0.0) + half_energy(-200e6, 100e6))
     assert e_frac == pytest.approx(want, rel=1e-12)
     assert s.PF[L.PTA, 0] == 0.0 and s.PF[L.PTB, 0] == pytest.approx(100e6, rel=1e-15)
+
+
+# ---- the contact rules after a plastic scaling (pass 6) ----------------------------------------
+def test_plastic_scaling_beyond_the_sticking_limit_opens_the_pair_and_books_the_energy(ns):
+    """Element i yielded (M = 0.5, mean stress 700 MPa): its half of a touching unbonded pair
+    is scaled from 400 to 700 + 0.5 (400 - 700) = 550 MPa, above sigma_0 = 460 MPa.  As in
+    the pair update, the pair opens: both halves take sigma_0 and no shear, and the elastic
+    energy they lose is booked as contact energy.  (Before: the halves were clamped to
+    sigma_0 and the pair stayed in contact, nothing booked.)"""
+    p = Pair().set(400e6, ta=20e6)
+    s = p.sys
+    s.E[L.EMSC, 0] = 0.5
+    s.E[L.ESM, 0] = 700e6
+    broke, e_frac, e_cont, e_fric = p.scale_break(ns)
+    assert (broke, e_frac, e_fric) == (0, 0.0, 0.0)
+    assert s.PI[L.QSTATE, 0] == UNBONDED and s.PI[L.QSUB, 0] == L.OPEN and s.PF[L.PGAP, 0] == 0.0
+    assert s.PF[L.PSA, 0] == SIG0 and s.PF[L.PSB, 0] == SIG0
+    assert s.PF[L.PTA, 0] == 0.0 and s.PF[L.PTB, 0] == 0.0
+    want = half_energy(550e6, 10e6) + half_energy(400e6, 20e6) - 2.0 * half_energy(SIG0)
+    assert e_cont == pytest.approx(want, rel=1e-12)
+    # a higher sigma_0: the scaled pair sticks; in tension its shear slips (Coulomb: 0)
+    p.set(400e6, ta=20e6)
+    broke, e_frac, e_cont, e_fric = p.scale_break(ns, sig0=600e6)
+    assert s.PI[L.QSUB, 0] == L.TOUCHING and e_cont == 0.0 and e_fric == 0.0
+    assert s.PF[L.PSA, 0] == pytest.approx(550e6, rel=1e-15) and s.PF[L.PSB, 0] == 400e6
+    assert s.PF[L.PTA, 0] == 0.0 and s.PF[L.PTB, 0] == 0.0
+
+
+@pytest.mark.parametrize("mu", [MU, 0.3])
+def test_friction_slip_after_a_plastic_scaling_is_booked(ns, mu):
+    """A compressed touching pair (-200 MPa, shear 90 MPa) sticks; element i yields (M = 0.5,
+    mean stress 100 MPa): its half goes to 100 + 0.5 (-200 - 100) = -50 MPa, shear 45 MPa,
+    above the limit mu 50 MPa.  The shear slips to the limit and the dissipation is booked
+    as in the pair update: S (l_a + l_b) / 2 x slip, slip = sum (|tau| - l) R / (2G) over the
+    halves that slip.  (Before: the shear was clamped, nothing booked.)"""
+    p = Pair().set(-200e6, ta=90e6)
+    s = p.sys
+    s.E[L.EMSC, 0] = 0.5
+    s.E[L.ESM, 0] = 100e6
+    broke, e_frac, e_cont, e_fric = p.scale_break(ns, mu=mu)
+    assert (broke, e_frac, e_cont) == (0, 0.0, 0.0) and s.PI[L.QSUB, 0] == L.TOUCHING
+    la, lb = mu * 50e6, mu * 200e6
+    ta, tb = 45e6, 90e6
+    assert s.PF[L.PTA, 0] == pytest.approx(min(ta, la), rel=1e-15)
+    assert s.PF[L.PTB, 0] == pytest.approx(min(tb, lb), rel=1e-15)
+    slip = (max(ta - la, 0.0) + max(tb - lb, 0.0)) * R / (2.0 * G)
+    assert slip > 0.0
+    assert e_fric == pytest.approx(S * 0.5 * (la + lb) * slip, rel=1e-12)

@@ -304,9 +304,9 @@ def _half_energy(S, R, G, s, t):
 @nb.njit(inline="always")
 def _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, p, tvisc, G0, R0, S0):
     """Pass 6 on pair p: the plastic scaling of the halves of yielded elements (then the
-    contact rules again for a touching unbonded pair), the fracture check turning a bond into
-    an unbonded pair (just_broken), and the pair force.  Returns (1 if the bond broke,
-    fracture energy)."""
+    contact rules again for a touching unbonded pair: touching_rules, as in pass 4), the
+    fracture check turning a bond into an unbonded pair (just_broken), and the pair force.
+    Returns (1 if the bond broke, fracture energy, contact energy, friction dissipation)."""
     st = PI[QSTATE, p]
     i, j = _ends(PI, p)
     S = S0 if UNIFORM else PF[PAREA, p]
@@ -322,7 +322,7 @@ def _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, p, tvisc, G0, R0, S
         PF[PFY, p] = 0.0
         PF[PMA, p] = 0.0
         PF[PMB, p] = 0.0
-        return 0, 0.0
+        return 0, 0.0, 0.0, 0.0
     if UNIFORM:
         Gi = G0
         Gj = G0
@@ -336,6 +336,8 @@ def _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, p, tvisc, G0, R0, S
     changed = False
     broke = 0
     e_frac = 0.0
+    e_cont = 0.0
+    e_fric = 0.0
     Mi = E[EMSC, i] if PLAST else 1.0
     Mj = E[EMSC, j] if PLAST else 1.0
     if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
@@ -348,11 +350,15 @@ def _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, p, tvisc, G0, R0, S
         ta *= Mi
         tb *= Mj
         if st == UNBONDED:
-            cap = sticking_limit(EI, i, j, ctrl, ad_p)
-            if sa > cap or sb > cap:
-                sa = min(sa, cap)
-                sb = min(sb, cap)
-            ta, tb, _ = friction(sa, sb, ta, tb, Gi, Gj, 0.0, 0.0, S, fc_p)
+            # the scaled stresses are a new trial for the contact rules: beyond the sticking
+            # limit the pair opens, and a slip books its dissipation (the lever arms as in
+            # the force below)
+            sa, sb, ta, tb, opened, e_cont, e_fric = touching_rules(
+                sa, sb, ta, tb, sticking_limit(EI, i, j, ctrl, ad_p), Gi, Gj,
+                Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]), S, Ri, fc_p)
+            if opened:
+                PI[QSUB, p] = OPEN
+                PF[PGAP, p] = 0.0
     if FRAC and st == BONDED:
         if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
             changed = True
@@ -377,7 +383,7 @@ def _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, p, tvisc, G0, R0, S
         sbar += PF[PVN, p]
         tbar += PF[PVT, p]
     _pair_force(PF, p, S, sbar, tbar, Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]))
-    return broke, e_frac
+    return broke, e_frac, e_cont, e_fric
 
 
 # >>> part footer

@@ -210,21 +210,24 @@ def element_stress(E, EI, PF, PI, MAT, KR, off, adj, ctrl, pl_p, dt, nch):
 @nb.njit(parallel=PARALLEL, **JIT)
 def scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, dt, nch):
     """Pass 6 (with a plasticity or fracture law): the scaling of the yielded elements'
-    halves, the fracture check, the pair forces (_scale_break).  Returns the bonds broken and
-    the fracture energy."""
+    halves, the fracture check, the pair forces (_scale_break).  Returns the bonds broken,
+    the fracture energy, and the contact energy and friction dissipation of the contact rules
+    after the scaling."""
     P = PF.shape[1]
     tvisc = ctrl[C_TVISC]
     cs = _consts(E, PF, MAT, ctrl, dt)    # (G0, R0 and S0 are cs[0], cs[2] and cs[16])
     nbroken = 0
-    e_frac = 0.0
+    e_frac = e_cont = e_fric = 0.0
     for ch in loop(nch):
         lo, hi = _span(ch, P, nch)
         for p in range(lo, hi):
-            b, de = _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, _nonneg(p), tvisc,
-                                 cs[0], cs[2], cs[16])
+            b, de, dc, df = _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, _nonneg(p),
+                                         tvisc, cs[0], cs[2], cs[16])
             nbroken += b
             e_frac += de
-    return nbroken, e_frac
+            e_cont += dc
+            e_fric += df
+    return nbroken, e_frac, e_cont, e_fric
 
 
 @nb.njit(parallel=PARALLEL, **JIT)

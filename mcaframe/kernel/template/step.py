@@ -93,9 +93,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, pl_p, fr_p,
             acc[AREL] += e_relx
         nbroken = 0
         if not FORCES_IN_4:
-            nbroken, e_frac = scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, dt, nch)
+            nbroken, e_frac, e_cont, e_fric = scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p,
+                                                          fc_p, dt, nch)
             acc[ABROKEN] += nbroken
             acc[AFRAC] += e_frac
+            acc[ACONT] += e_cont
+            acc[AFRIC] += e_fric
         # the last step of this call: no drift of the next step
         last = step == nsteps - 1 or moved > 0 or (nbroken > 0 and ctrl[C_STOP_BREAK] > 0.5)
         # the next step's half-step time, computed as that step computes it (chunking-exact)
