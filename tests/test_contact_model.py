@@ -89,8 +89,7 @@ class Pair:
     def scale_break(self, ns, mu=MU, sig0=SIG0):
         s = self.sys
         fr, ad, fc = params(mu, sig0)
-        return ns["_scale_break"](s.E, s.EI, s.PF, s.PI, s.MAT, self.ctrl, fr, ad, fc, 0, 0.0,
-                                  G, R, S)
+        return ns["scale_break"](s.E, s.EI, s.PF, s.PI, s.MAT, self.ctrl, fr, ad, fc, 1e-9, 1)
 
     def open_update(self, ns, dr, sig0=SIG0, delta=DELTA):
         s = self.sys

@@ -94,10 +94,93 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
             for i in range(lo, hi):
                 i = _nonneg(i)
                 if UNIFORM:
-                    _sweep_uniform(E, PI, PF, MAT, off, adj, i, it, n_iter, src, dst, allb, k0,
-                                   c0, A0, kd0, w0, iw0, inv2G0)
-                else:
-                    _sweep_general(E, EI, PI, PF, MAT, off, adj, i, it, n_iter, src, dst)
+                    # c, 2G/R and A are constants: sum first, scale once
+                    q = 0.0
+                    qdr = 0.0
+                    ssrc = 0.0
+                    nb_ = 0
+                    # (two loops, not one with both branches: -11 % for the pass)
+                    if it != 1:
+                        # (sweep 1 takes q from the predictor, below)
+                        for k in range(_u(off[i]), _u(off[i + 1])):
+                            p, side = _adjacent(adj, k)
+                            # (all bonded, see FASTB: every pair touches)
+                            if not (FASTB and allb) and not _touching(PI, p):
+                                continue
+                            qdr += PF[PDR, p]
+                            if not EQUAL_HALVES:
+                                dsab = PF[PSB, p] - PF[PSA, p]
+                                q += dsab if side == 0 else -dsab
+                            nb_ += 1
+                    if it > 0:
+                        for k in range(_u(off[i]), _u(off[i + 1])):
+                            if not (FASTB and allb):
+                                p, side = _adjacent(adj, k)
+                                if not _touching(PI, p):
+                                    continue
+                            ssrc += E[src, _u(adj[1, k])]
+                            if it == 1:
+                                nb_ += 1
+                    q += k0 * qdr
+                    nmiss = NC - nb_
+                    kd = kd0
+                    if nmiss > 0:
+                        kd = MAT[0, MKM] / (0.5 * NC + nmiss * A0 * MAT[0, MKM] * inv2G0)
+                    if it == 0:
+                        # predictor: neighbours assumed to change their mean stress like this element (exact
+                        # for homogeneous deformation); with equal neighbours their terms cancel
+                        dsm = kd * c0 * q
+                    else:
+                        # sweep 1 reads the predictor kd c0 q of this element from its source buffer (the
+                        # buffer sweep 0 wrote)
+                        pre = E[src, i] if it == 1 else kd * c0 * q
+                        if nmiss == 0:
+                            dsm = (pre + w0 * ssrc) * iw0
+                        else:
+                            dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
+                    E[dst, i] = dsm
+                    if it == n_iter - 1 and not STRESS_EACH_STEP:
+                        # sigma_zz follows the mean-stress increment (plane strain; here when pass 5 does not
+                        # run every step)
+                        E[ESZZ, i] += MAT[0, MZZ] * dsm
+                    continue
+                mi = _u(EI[IMAT, i])
+                Gi = MAT[mi, MG]
+                Ai = MAT[mi, MA]
+                Ki = MAT[mi, MKM]
+                Ri = E[ERAD, i]
+                num = 0.0
+                csum = 0.0
+                nb_ = 0
+                for k in range(_u(off[i]), _u(off[i + 1])):
+                    p, side = _adjacent(adj, k)
+                    if not _touching(PI, p):
+                        continue
+                    j = _u(adj[1, k])
+                    s_own = _side(PF, p, side, PSA, RSB)
+                    s_oth = _side(PF, p, side, RSB, PSA)
+                    mj = _u(EI[IMAT, j])
+                    Gj = MAT[mj, MG]
+                    Rj = E[ERAD, j]
+                    c = 1.0 / (2.0 * Gi + 2.0 * Gj * Ri / Rj)
+                    num += c * (s_oth - s_own + 2.0 * Gj * PF[PDR, p] / Rj)
+                    if it == 0:
+                        # predictor: neighbours assumed to change their mean stress like this element
+                        # (exact for homogeneous deformation)
+                        csum += c * (Ai - MAT[mj, MA])
+                    else:
+                        num += c * MAT[mj, MA] * E[src, j]
+                        csum += c * Ai
+                    nb_ += 1
+                nmiss = NC - nb_
+                if nmiss < 0:
+                    nmiss = 0
+                D = 0.5 * NC + nmiss * Ai * Ki / (2.0 * Gi)
+                kd = Ki / D
+                dsm = kd * num / (1.0 + kd * csum)
+                E[dst, i] = dsm
+                if it == n_iter - 1 and not STRESS_EACH_STEP:
+                    E[ESZZ, i] += MAT[mi, MZZ] * dsm
 
 
 @nb.njit(parallel=PARALLEL, **JIT)
@@ -210,23 +293,103 @@ def element_stress(E, EI, PF, PI, MAT, KR, off, adj, ctrl, pl_p, dt, nch):
 @nb.njit(parallel=PARALLEL, **JIT)
 def scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, dt, nch):
     """Pass 6 (with a plasticity or fracture law): the scaling of the yielded elements'
-    halves, the fracture check, the pair forces (_scale_break).  Returns the bonds broken,
+    halves (then the contact rules again for a touching unbonded pair: touching_rules, as in
+    pass 4), the fracture check turning a bond into an unbonded pair (just_broken), the pair
+    forces.  Returns the bonds broken,
     the fracture energy, and the contact energy and friction dissipation of the contact rules
     after the scaling."""
     P = PF.shape[1]
     tvisc = ctrl[C_TVISC]
-    cs = _consts(E, PF, MAT, ctrl, dt)    # (G0, R0 and S0 are cs[0], cs[2] and cs[16])
+    cs = _consts(E, PF, MAT, ctrl, dt)
+    G0 = cs[0]
+    R0 = cs[2]
+    S0 = cs[16]
     nbroken = 0
     e_frac = e_cont = e_fric = 0.0
     for ch in loop(nch):
         lo, hi = _span(ch, P, nch)
         for p in range(lo, hi):
-            b, de, dc, df = _scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p, fc_p, _nonneg(p),
-                                         tvisc, cs[0], cs[2], cs[16])
-            nbroken += b
-            e_frac += de
-            e_cont += dc
-            e_fric += df
+            p = _nonneg(p)
+            st = PI[QSTATE, p]
+            i, j = _ends(PI, p)
+            sa = PF[PSA, p]
+            sb = PF[RSB, p]
+            ta = PF[PTA, p]
+            tb = PF[RTB, p]
+            S = S0 if UNIFORM else PF[PAREA, p]
+            # written out, not _touching(PI, p): with the helper inlined here the serial elastic step
+            # measured 30 % slower (bench_passes / A-B of the two templates)
+            touching = st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)
+            if st != BONDED and st != UNBONDED:
+                PF[PFX, p] = 0.0
+                PF[PFY, p] = 0.0
+                PF[PMA, p] = 0.0
+                PF[PMB, p] = 0.0
+                continue
+            if UNIFORM:
+                Gi = G0
+                Gj = G0
+                Ri = R0
+                Rj = R0
+            else:
+                Gi = MAT[EI[IMAT, i], MG]
+                Gj = MAT[EI[IMAT, j], MG]
+                Ri = E[ERAD, i]
+                Rj = E[ERAD, j]
+            changed = False
+            broke = 0
+            de_frac = 0.0
+            de_cont = 0.0
+            de_fric = 0.0
+            Mi = E[EMSC, i] if PLAST else 1.0
+            Mj = E[EMSC, j] if PLAST else 1.0
+            if PLAST and touching and (Mi != 1.0 or Mj != 1.0):
+                # an element yielded this step: its halves' deviators are scaled (pass 5)
+                changed = True
+                smi = E[ESM, i]
+                smj = E[ESM, j]
+                sa = smi + Mi * (sa - smi)
+                sb = smj + Mj * (sb - smj)
+                ta *= Mi
+                tb *= Mj
+                if st == UNBONDED:
+                    # the scaled stresses are a new trial for the contact rules: beyond the sticking
+                    # limit the pair opens, and a slip books its dissipation (the lever arms as in
+                    # the force below)
+                    sa, sb, ta, tb, opened, de_cont, de_fric = touching_rules(
+                        sa, sb, ta, tb, sticking_limit(EI, i, j, ctrl, ad_p), Gi, Gj,
+                        Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]), S, Ri, fc_p)
+                    if opened:
+                        PI[QSUB, p] = OPEN
+                        PF[PGAP, p] = 0.0
+            if FRAC and st == BONDED:
+                if break_fn(sa, sb, ta, tb, E[ESM, i], E[ESM, j], E[ESEQ, i], E[ESEQ, j], fr_p):
+                    changed = True
+                    broke = 1
+                    e0 = _half_energy(S, Ri, Gi, sa, ta) + _half_energy(S, Rj, Gj, sb, tb)
+                    PI[QSTATE, p] = UNBONDED
+                    sa, sb, ta, tb, opened = just_broken(sa, sb, ta, tb,
+                                                         sticking_limit(EI, i, j, ctrl, ad_p), fc_p)
+                    if opened:
+                        # a crack opens: gap from zero, traction of the adhesion law
+                        PI[QSUB, p] = OPEN
+                        PF[PGAP, p] = 0.0
+                    else:
+                        PI[QSUB, p] = TOUCHING
+                    de_frac = e0 - (_half_energy(S, Ri, Gi, sa, ta) + _half_energy(S, Rj, Gj, sb, tb))
+            if changed:
+                _store_halves(PF, p, sa, sb, ta, tb)
+            sbar = 0.5 * (sa + sb)
+            tbar = 0.5 * (ta + tb)
+            if tvisc > 0.0 and touching:
+                # the pair dashpot's stresses (pass 4)
+                sbar += PF[PVN, p]
+                tbar += PF[PVT, p]
+            _pair_force(PF, p, S, sbar, tbar, Ri * (1.0 + PF[PEA, p]), Rj * (1.0 + PF[PEB, p]))
+            nbroken += broke
+            e_frac += de_frac
+            e_cont += de_cont
+            e_fric += de_fric
     return nbroken, e_frac, e_cont, e_fric
 
 
