@@ -35,6 +35,13 @@ from mcaframe.recipe import load_recipe  # noqa: E402
 from mcaframe.runner import build  # noqa: E402
 
 STEP = Path(K.__file__).with_name("step.py")
+if not STEP.is_file():
+    # the step became one function per pass in mcaframe/kernel/template/ (issue 20); this tool
+    # rewrites the single-file template of before, and its figures in benchmarks/README.md were
+    # measured on it
+    sys.exit(f"{Path(__file__).name}: works on the single-file step template of commit 7e4378f "
+             "and earlier (mcaframe/step.py); run it from a checkout of that commit: "
+             "git worktree add /tmp/old 7e4378f")
 SLOT = 20          # ctrl[SLOT + k] accumulates pass k's seconds (the kernel uses ctrl[:N_CTRL])
 
 _CLOCK = '''

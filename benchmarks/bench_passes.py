@@ -27,6 +27,13 @@ import bench_core as b  # noqa: E402
 from mcaframe import kernel as K  # noqa: E402
 
 STEP = Path(K.__file__).with_name("step.py")
+if not STEP.is_file():
+    # the step became one function per pass in mcaframe/kernel/template/ (issue 20); this tool
+    # rewrites the single-file template of before, and its figures in benchmarks/README.md were
+    # measured on it
+    sys.exit(f"{Path(__file__).name}: works on the single-file step template of commit 7e4378f "
+             "and earlier (mcaframe/step.py); run it from a checkout of that commit: "
+             "git worktree add /tmp/old 7e4378f")
 OFF = {"plasticity": None, "fracture": None, "adhesion": None, "friction": None}
 
 

@@ -9,7 +9,7 @@ from .errors import UserError
 
 
 def mean_stress_sweeps_needed(MAT) -> tuple[int, float]:
-    """Sweeps of the mean-stress predictor-corrector (pass 3 of step.py) that a material table
+    """Sweeps of the mean-stress predictor-corrector (pass 3 of the step, mcaframe/kernel/template/passes.py) that a material table
     needs, and its stiffness ratio a = Km A / (2G).
 
     The corrector is a block-Jacobi sweep of dsm_i (1 + a) = kd b_i + (a/6) sum_j dsm_j (a full

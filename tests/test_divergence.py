@@ -1,6 +1,6 @@
 """Issue 18, item 1: no silent blow-up near incompressibility.
 
-The cause: the mean-stress predictor-corrector (pass 3 of step.py: a predictor, then block-Jacobi
+The cause: the mean-stress predictor-corrector (pass 3 of the step, mcaframe/kernel/template/passes.py: a predictor, then block-Jacobi
 sweeps) converges more slowly as K/G grows (nu -> 1/2 in plane strain); with the fixed 2 sweeps
 the mean stress was far from the solution, the pair forces were not conservative, and the
 plastic tension specimen blew up (energy residual -4e7 % at nu = 0.49, -930 % at 0.45).  The
@@ -56,7 +56,7 @@ def _plane_strain_row(nu: float) -> np.ndarray:
 def _jacobi_error(nu: float, sweeps: int, n: int = 24) -> float:
     """Largest relative error of the mean-stress increment after the predictor and
     ``sweeps - 1`` block-Jacobi sweeps, by iterating the linear system of a periodic n x n
-    hexagonal patch of full elements (the equations of step.py pass 3, written out here), over
+    hexagonal patch of full elements (the equations of the step's pass 3, written out here), over
     random right-hand sides.  Independent of the closed form in the runner."""
     row = _plane_strain_row(nu)
     G, K, A = row[L.MG], row[L.MKM], row[L.MA]

@@ -124,7 +124,7 @@ def test_a_law_that_never_acts_changes_nothing(make_periodic_strip, make_integra
     for laws in ({}, never):
         s = make_periodic_strip(16, 12, bottom_rows=2, bottom_mask=7, bottom_v=(2.0, 0.5))
         it = make_integrator(s, laws, damping=0.1)
-        # all bonded: the elastic kernel takes its branch-free loops (FASTB in step.py)
+        # all bonded: the elastic kernel takes its branch-free loops (FASTB in mcaframe/kernel/template/)
         assert (s.PI[L.QSTATE] == 1).all()
         for n in (1, 37, 200):
             it.advance(n)

@@ -49,7 +49,7 @@ separation u of the faces opens each pair by u sqrt(3)/2, and the pair face area
 S = d h / sqrt(3) against a projected area d h / 2 per pair.  The vertical traction of a pair
 carrying the normal traction sigma is sigma S sin 60 / (d h / 2) = sigma: the interface traction
 equals the pair traction.  The core evaluates the adhesion law at the face separation, the pair
-gap times 2 / sqrt(3) (``mcaframe/step.py``, open branch), so the pairs leave the range when the
+gap times 2 / sqrt(3) (``mcaframe/kernel/template/contact.py``, open branch), so the pairs leave the range when the
 faces are delta apart and the work of separation per unit area of the interface is the law's w
 (Dugdale sigma_0 delta; Lennard-Jones w).  The summary gives the measured value, its ratio to w
 (``work_of_separation_over_law_w``) and the expected value ``work_of_separation_expected_J_m2``
