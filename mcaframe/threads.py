@@ -22,9 +22,12 @@ measures both for your machine).
    combination) and the run is too short to earn its compile back: the stepping time saved,
    ``N steps / SERIAL_RATE x (1 - 1 / (SPEEDUP_PER_THREAD x threads))``, against the parallel
    compile time last measured on this machine (``progress``; 55-90 s on 2 cores) less the
-   serial one.  The paper's main job (2958 elements, 66k steps) saves about 8 s, so its first
-   run is serial (ready to step after the ~10 s serial compile instead of ~90 s); a run long
-   enough to pay compiles the parallel kernel, and every later run finds it cached.
+   serial one.  The paper's main job (2958 elements, 66k steps) would save about 18 s, so it
+   runs serial (ready to step after the 27 s serial compile instead of the ~90 s parallel one,
+   measured cold on 2 idle cores); a run long enough to pay compiles the parallel kernel, and
+   every later run finds it cached.  The rule sees one run, not the runs to come: who runs the
+   main job many times on an idle machine gains by ``run.parallel = true`` once (later runs:
+   about 15 s of stepping against 40 s serial).
 
 Waiting threads sleep.  Numba's threading layer here is OpenMP (GNU libgomp), whose threads
 spin at a barrier for a while before they sleep.  A spinning thread holds a core that the
@@ -51,9 +54,11 @@ from dataclasses import dataclass
 # benchmarks/bench_scene.py, 2026-12-14); benchmarks/bench_threads.py measures the curve
 CROSSOVER_ELEMENTS = 1500
 # the one-off compile of the parallel kernel is paid only where the run saves more than it costs:
-# element-steps per second of the serial kernel on the paper's scene, and the 2-thread speed-up
-# (bench_scene.py, 2026-12-14: 9.5e6 and 1.7x), scaled per extra thread
-SERIAL_RATE = 9.5e6
+# element-steps per second of the serial kernel over a whole run of the paper's scene (the main
+# job on 2 idle cores, 2026-12-17: 66k steps of 2958 elements in 44.6 s, wear analysis and
+# outputs included), and the 2-thread speed-up (bench_scene.py, 2026-12-14: 1.7x), scaled per
+# extra thread
+SERIAL_RATE = 4.4e6
 SPEEDUP_PER_THREAD = 0.85
 PROBE_S = 0.2          # how long the CPU use of the machine is sampled
 BUSY_FRACTION = 0.5    # a core used more than half by others is not free
@@ -161,4 +166,6 @@ def earns_its_compile(choice: ThreadChoice, element_steps: float, cached: bool |
         return choice
     return ThreadChoice(False, 1, f"auto: serial (the parallel kernel is not compiled yet; "
                                   f"{choice.threads} threads would save about {saved:.0f} s of "
-                                  f"stepping, its compile costs about {extra:.0f} s more)")
+                                  f"stepping, its compile costs about {extra:.0f} s more; "
+                                  f"run.parallel = true compiles it once, and later runs find "
+                                  f"it cached)")
