@@ -22,18 +22,22 @@ measures both for your machine).
    combination) and the run is too short to earn its compile back: the stepping time saved,
    ``N steps / SERIAL_RATE x (1 - 1 / (SPEEDUP_PER_THREAD x threads))``, against the parallel
    compile time last measured on this machine (``progress``; 55-90 s on 2 cores) less the
-   serial one.  The paper's main job (2958 elements, 66k steps) would save about 18 s, so it
+   serial one.  The paper's main job (2958 elements, 66k steps) would save about 9 s, so it
    runs serial (ready to step after the 27 s serial compile instead of the ~90 s parallel one,
    measured cold on 2 idle cores); a run long enough to pay compiles the parallel kernel, and
    every later run finds it cached.  The rule sees one run, not the runs to come: who runs the
    main job many times on an idle machine gains by ``run.parallel = true`` once (later runs:
-   about 15 s of stepping against 40 s serial).
+   32 s of stepping against 40 s serial, 23 s with ``GOMP_SPINCOUNT=300000``).
 
 Waiting threads sleep.  Numba's threading layer here is OpenMP (GNU libgomp), whose threads
 spin at a barrier for a while before they sleep.  A spinning thread holds a core that the
 thread it waits for may need; on the loaded 2-core machine (load average 4-6) the 2-thread
 kernel ran at 0.11-0.63x the serial one with the default policy and 0.81-1.10x with
-``OMP_WAIT_POLICY=passive`` (``benchmarks/bench_threads.py --policies``).  So
+``OMP_WAIT_POLICY=passive`` (``benchmarks/bench_threads.py --policies``).  On the idle machine
+passive costs the 2-thread kernel a third of its speed against the default spin (1.01e7
+against 1.58e7 element-steps/s at 3k elements, 1.36e7 against 1.69e7 at 40k; the main job 32 s
+against 23 s of stepping); no policy is fast in both cases, and passive is the one that never
+collapses.  So
 ``import mcaframe`` sets ``OMP_WAIT_POLICY=PASSIVE`` unless ``OMP_WAIT_POLICY``,
 ``GOMP_SPINCOUNT`` or ``KMP_BLOCKTIME`` is already set (a user's choice wins).  It must be set
 before the OpenMP runtime starts, i.e. before the first parallel kernel runs.
@@ -49,17 +53,19 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-# below this many elements two threads do not pay on an idle 2-core machine: no gain at 768
-# elements (the small asperity recipe, issue 19), 1.7x at 2958 (the paper's scene,
-# benchmarks/bench_scene.py, 2026-12-14); benchmarks/bench_threads.py measures the curve
-CROSSOVER_ELEMENTS = 1500
+# below this many elements two threads do not pay on 2 idle cores with waiting threads asleep
+# (benchmarks/bench_threads.py, 2026-12-17 18:10, 2 threads / serial): the elastic block 0.64x at
+# 1533 elements, 0.82x at 3009, 1.05x at 6090; the main job (all five laws, more work per
+# element) 1.27x at 2958 (31.7 s against 40.4 s of stepping).  The crossover depends on the
+# laws' work per element; one number for all scenes is a compromise that lets the paper's scene
+# take threads and keeps the small recipes (512-768 elements) serial
+CROSSOVER_ELEMENTS = 2500
 # the one-off compile of the parallel kernel is paid only where the run saves more than it costs:
 # element-steps per second of the serial kernel over a whole run of the paper's scene (the main
 # job on 2 idle cores, 2026-12-17: 66k steps of 2958 elements in 44.6 s, wear analysis and
-# outputs included), and the 2-thread speed-up (bench_scene.py, 2026-12-14: 1.7x), scaled per
-# extra thread
+# outputs included), and the speed-up per thread of that run (1.27x on 2 threads, above)
 SERIAL_RATE = 4.4e6
-SPEEDUP_PER_THREAD = 0.85
+SPEEDUP_PER_THREAD = 0.64
 PROBE_S = 0.2          # how long the CPU use of the machine is sampled
 BUSY_FRACTION = 0.5    # a core used more than half by others is not free
 

@@ -110,12 +110,12 @@ def test_import_sets_a_passive_wait_policy_unless_the_user_chose_one():
 
 def test_a_short_run_does_not_pay_for_the_parallel_compile():
     two = threads.ThreadChoice(True, 2, "auto: 2 threads")
-    # the paper's main job: 2958 elements x 66k steps saves ~18 s of stepping on 2 threads,
+    # the paper's main job: 2958 elements x 66k steps saves ~9 s of stepping on 2 threads,
     # against a parallel compile ~80 s longer than the serial one: serial
     short = threads.earns_its_compile(two, 2958 * 66e3, cached=False, compile_parallel_s=90.0,
                                       compile_serial_s=10.0, serial_cached=False)
     assert short.parallel is False and "not compiled yet" in short.reason
-    # 100x longer: ~1800 s saved, the compile pays
+    # 100x longer: ~900 s saved, the compile pays
     long = threads.earns_its_compile(two, 2958 * 66e5, cached=False, compile_parallel_s=90.0,
                                      compile_serial_s=10.0, serial_cached=False)
     assert long is two
