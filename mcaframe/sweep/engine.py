@@ -94,11 +94,8 @@ def open_client(workers: int | None, scheduler: str | None, quiet: bool = False)
                             "e.g. tcp://10.0.0.5:8786") from None
         n = len(client.scheduler_info().get("workers", {}))
         return client, None, max(n, 1)
-    try:
-        ncpu = len(os.sched_getaffinity(0))
-    except AttributeError:
-        ncpu = os.cpu_count() or 1
-    n = int(workers) if workers else ncpu
+    from ..threads import available_cpus
+    n = int(workers) if workers else available_cpus()
     if n < 1:
         raise UserError("at least one worker", key="--workers", value=workers, allowed=">= 1")
     # worker processes, one thread each: each run is serial, the parallelism is across runs

@@ -186,14 +186,21 @@ def _adhesion_path(c, model, swap, parallel):
             "opened": bool(op.any())}
 
 
-def _fracture_path(c, model, swap, parallel):
-    law, pf = model.law("fracture"), model.params["fracture"]
-    f = law.functions["breaks"]
+def _pulled_bond(c, model, swap, parallel):
+    """A bonded pair whose driven element ``k`` moves apart at a strain of 1e-5 per step (speed
+    ``v``): (system, k, integrator, compile time, v)."""
     s, k = _pair(c, bonded=True, swap=swap)
     integ = _integrator(c, s, model, parallel)
     compile_s = integ.compile()
-    v = 1e-5 * D / integ.dt                        # strain 1e-5 per step
+    v = 1e-5 * D / integ.dt
     s.E[L.EBCVX, k] = v
+    return s, k, integ, compile_s, v
+
+
+def _fracture_path(c, model, swap, parallel):
+    law, pf = model.law("fracture"), model.params["fracture"]
+    f = law.functions["breaks"]
+    _, _, integ, compile_s, _ = _pulled_bond(c, model, swap, parallel)
     states = []
 
     def each(it):
@@ -216,11 +223,7 @@ def _fracture_path(c, model, swap, parallel):
 def _plasticity_path(c, model, swap, parallel):
     law, pp = model.law("plasticity"), model.params["plasticity"]
     Y = law.functions["yield_stress"]
-    s, k = _pair(c, bonded=True, swap=swap)
-    integ = _integrator(c, s, model, parallel)
-    compile_s = integ.compile()
-    v = 1e-5 * D / integ.dt
-    s.E[L.EBCVX, k] = v
+    s, k, integ, compile_s, v = _pulled_bond(c, model, swap, parallel)
     rec = []
 
     def each(it):
