@@ -25,6 +25,7 @@ checkpoints array by array (float64 bit-identity of a refactoring).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import statistics
@@ -61,6 +62,16 @@ def _worker(case: str, tree: str) -> None:
     for line in sys.stdin:
         steps = int(line)
         if steps <= 0:
+            # both trees have now stepped the same steps: a digest of the state says whether
+            # their trajectories are bit-identical (float64)
+            import hashlib
+            import numpy as np
+            h = hashlib.sha256()
+            for name in ("E", "EI", "PF", "PI"):
+                a = getattr(integ.sys, name, None)
+                if a is not None:
+                    h.update(np.ascontiguousarray(a).tobytes())
+            print(json.dumps({"digest": h.hexdigest()}), flush=True)
             break
         t0, c0 = time.perf_counter(), time.process_time()
         integ.advance(steps)
@@ -72,7 +83,7 @@ def _worker(case: str, tree: str) -> None:
 def _env(tree: Path, cache_root: Path) -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = f"{tree}{os.pathsep}{tree / 'plugins'}"
-    tag = str(abs(hash(str(tree.resolve()))))
+    tag = hashlib.sha1(str(tree.resolve()).encode()).hexdigest()[:12]   # stable across runs
     env["MCAFRAME_CACHE_DIR"] = str(cache_root / tag / "mcaframe")
     env["NUMBA_CACHE_DIR"] = str(cache_root / tag / "numba")
     return env
@@ -116,9 +127,11 @@ def compare(a: Path, b: Path, cases, rounds: int, target_s: float, cache_root: P
                 w, cpu = _ask2(p, steps)
                 t.append(w / steps * 1e6)
                 c.append(cpu / steps * 1e6)
+        digests = []
         for p in (pa, pb):
             p.stdin.write("0\n")
             p.stdin.flush()
+            digests.append(json.loads(p.stdout.readline()).get("digest"))
             p.wait(timeout=60)
         ratio = statistics.median(y / x for x, y in zip(ta, tb))
         # CPU time of the process: on a shared machine far less disturbed by other processes
@@ -130,12 +143,14 @@ def compare(a: Path, b: Path, cases, rounds: int, target_s: float, cache_root: P
                "b_us_per_step_median": statistics.median(tb), "b_min": min(tb),
                "b_over_a": ratio, "a_cpu_us_per_step_median": statistics.median(ca),
                "b_cpu_us_per_step_median": statistics.median(cb), "b_over_a_cpu": cratio,
+               "same_state_after": digests[0] == digests[1],
                "a_first_step_s": ha["first_step_s"],
                "b_first_step_s": hb["first_step_s"]}
         out.append(row)
         print(f"{case:18s} n={n:6d}  A {row['a_us_per_step_median']:9.1f} us/step "
               f"(min {row['a_min']:.1f})  B {row['b_us_per_step_median']:9.1f} "
-              f"(min {row['b_min']:.1f})  B/A {ratio:.3f} (CPU time: {cratio:.3f})", flush=True)
+              f"(min {row['b_min']:.1f})  B/A {ratio:.3f} (CPU time: {cratio:.3f})  "
+              f"state {'bit-identical' if row['same_state_after'] else 'DIFFERS'}", flush=True)
     return out
 
 

@@ -113,6 +113,9 @@ recipe = "RECIPE"
     ('[sweep]\nrecipe = "RECIPE"\n[threshold]\nkey = "laws.adhesion.stress"\nlo = "1 MPa"\n'
      'hi = "5 m"\ntol = "1 MPa"\n', "threshold.hi"),
     ('[sweep]\nrecipe = "nothere.toml"\n', "sweep.recipe"),
+    # a plain start with a step in metres on a Poisson ratio: the unit would be dropped unchecked
+    ('[sweep]\nrecipe = "RECIPE"\n[grid]\n"material.poisson_ratio" = { start = 0.2, stop = 0.3, '
+     'step = "1 m" }\n', "grid.material.poisson_ratio.step"),
 ])
 def test_bad_sweep_files_name_the_key(tmp_path, text, key):
     with pytest.raises(UserError) as e:

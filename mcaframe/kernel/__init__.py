@@ -15,7 +15,8 @@ Caching, in two levels:
   flags, and one ``from <plugin module> import <function>`` line per law -- to
   ``<cache>/kernels/step_<hash>.py`` and imports it; the kernel is compiled with
   ``cache=True``, so a fresh process loads the machine code instead of compiling again.
-  ``<hash>`` covers the template, :mod:`mcaframe.layout`, :mod:`mcaframe.kernel.control`, the source files of the law
+  ``<hash>`` covers the template, :mod:`mcaframe.layout`, :mod:`mcaframe.kernel.control`,
+  :mod:`mcaframe.kernel.return_map`, the source files of the law
   functions and of the jitted functions and project modules they reach through their globals,
   the switches and the Numba and Python versions, so an edited law, helper or core gets a new
   file (Numba's own cache checks only the timestamp of the file that holds the kernel, not of
@@ -52,6 +53,7 @@ import numba as nb
 from .. import _numba_cache as _nbc
 from .. import layout as _layout
 from . import control as _control
+from . import return_map as _return_map
 from . import template as _template
 from .control import (  # noqa: F401  (re-exported: the control vector layout)
     BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
@@ -241,6 +243,7 @@ def _build(fams, many, parallel, secant, uniform, rows=()):
         h = hashlib.sha256(source.encode())
         h.update(Path(_layout.__file__).read_bytes())
         h.update(Path(_control.__file__).read_bytes())
+        h.update(Path(_return_map.__file__).read_bytes())
         for path in sorted(_source_files(fns.values())):
             h.update(path.encode())
             h.update(Path(path).read_bytes())

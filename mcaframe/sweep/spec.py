@@ -111,6 +111,10 @@ def _quantity(raw, where: str, key: str):
     return float(q.magnitude), format(q.units, "~")
 
 
+class _PlainStart(Exception):
+    pass
+
+
 def _in_unit(mag: float, unit: str, target: str, where: str, key: str, raw) -> float:
     from ..units import _ureg
     if unit == target:
@@ -120,7 +124,16 @@ def _in_unit(mag: float, unit: str, target: str, where: str, key: str, raw) -> f
         if not unit:
             return mag / float(u.Quantity(1.0, target).to_base_units().magnitude)
         q = u.Quantity(mag, unit)
+        if not target and not q.dimensionless:
+            raise _PlainStart()
         return float(q.to(target).magnitude) if target else float(q.to_base_units().magnitude)
+    except _PlainStart:
+        # the values go to the recipe as plain numbers, so the unit's dimension would never be
+        # checked against the key's (step = "1 m" on a Poisson ratio)
+        raise UserError("a range whose start is a plain number takes plain numbers for stop "
+                        "and step", file=where, key=key, value=raw,
+                        allowed="a plain number, or a unit on start as well "
+                                "(start = \"20 um\", step = \"5 um\")") from None
     except Exception:
         raise UserError(f"the unit does not match the other values of this key "
                         f"(needs {target or 'SI'})", file=where, key=key, value=raw,

@@ -26,6 +26,7 @@ from mcaframe.kernel.control import (  # noqa: E402,F401
     BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
     C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, KBLK, UNBONDED,
 )
+from mcaframe.kernel.return_map import radial_return  # noqa: E402
 from mcaframe.layout import (  # noqa: E402,F401
     AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
     BC_ROT, BC_X, BC_Y, EBCVX, EBCVY, EDSM, EDSMN, EEFREE, EEPS, EFX, EFY, EJ, EMASS, EMSC, EMZ,
@@ -67,19 +68,9 @@ def _zero_of_ep(ep, p):
 @nb.njit(inline="always")
 def _radial_return(seq, sm, ep, G, dt, st, i, p):
     """The return map of a plasticity law that gives only ``yield_stress`` and ``hardening``
-    (yield_fn, hard_fn): von Mises radial return (Wilkins), seq - 3 G dep = sigma_y(ep + dep),
-    one linear step and three Newton refinements, never negative; the bundled laws give their
-    own ``return_map`` (mcaframe_plugins.laws.plasticity.radial_return, the same equations)."""
-    sy = yield_fn(ep, p)
-    if not seq > sy:
-        return False, seq, 0.0
-    dep = (seq - sy) / (3.0 * G + hard_fn(ep, p))
-    for _ in range(3):
-        f = seq - 3.0 * G * dep - yield_fn(ep + dep, p)
-        dep += f / (3.0 * G + hard_fn(ep + dep, p))
-    if dep < 0.0:
-        dep = 0.0
-    return True, seq - 3.0 * G * dep, dep
+    (yield_fn, hard_fn): the von Mises radial return of :mod:`mcaframe.kernel.return_map`, the
+    same function the bundled laws call."""
+    return radial_return(seq, 0.0, ep, G, p, yield_fn, hard_fn)
 
 
 @nb.njit(inline="always")

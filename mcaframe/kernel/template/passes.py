@@ -474,46 +474,6 @@ def gather_kick(E, EI, PF, MAT, off, adj, KT, ctrl, dt, th_full, th_next, last, 
     return moved_next, wint, wext, wdrag
 
 
-@nb.njit(parallel=PARALLEL, **JIT)
-def copy_halves(PF, nch):
-    """The j-halves, equal to the i-halves (see EQUAL_HALVES), for readers outside the step."""
-    P = PF.shape[1]
-    for ch in loop(nch):
-        lo, hi = _span(ch, P, nch)
-        for p in range(lo, hi):
-            p = _nonneg(p)
-            PF[PSB, p] = PF[PSA, p]
-            PF[PTB, p] = PF[PTA, p]
-
-
-@nb.njit(**JIT)
-def reactions(E, EI, acc):
-    """Reactions of the last step (the force the boundary applies), once per call: a serial
-    sum here instead of four more reductions in every step's gather pass."""
-    rxf = 0.0
-    ryf = 0.0
-    rxd = 0.0
-    ryd = 0.0
-    for i in range(E.shape[1]):
-        bc = EI[IBC, i]
-        if bc & (BC_X | BC_Y):
-            g = EI[IGROUP, i]
-            if bc & BC_X:
-                if g == FIXED:
-                    rxf -= E[EFX, i]
-                elif g == DRIVEN:
-                    rxd -= E[EFX, i]
-            if bc & BC_Y:
-                if g == FIXED:
-                    ryf -= E[EFY, i]
-                elif g == DRIVEN:
-                    ryd -= E[EFY, i]
-    acc[ARXF] = rxf
-    acc[ARYF] = ryf
-    acc[ARXD] = rxd
-    acc[ARYD] = ryd
-
-
 # >>> part footer
 __all__ = [n for n in dir() if not n.startswith("__")]
 # <<< part footer

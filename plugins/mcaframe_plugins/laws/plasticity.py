@@ -21,26 +21,10 @@ and ``sigma_y / (1 - alpha/3)`` in compression.
 import numba as nb
 
 from mcaframe.hookspecs import hookimpl
+from mcaframe.kernel.return_map import radial_return  # noqa: F401  (also for plugin authors)
 from mcaframe.laws import Law, Parameter, StateVar
 
 EPS_P = StateVar("eps_p", "element", "accumulated plastic strain intensity")
-
-
-@nb.njit(inline="always")
-def radial_return(seq, shift, ep, G, p, yield_fn, hard_fn):
-    """Radial return to the yield stress ``yield_fn(eps_p, p) + shift``: the plastic strain
-    increment of ``seq - 3 G dep = sigma_y(ep + dep) + shift`` (one linear step, three Newton
-    refinements, never negative).  Returns (yielded, seq_new, dep)."""
-    sy = yield_fn(ep, p) + shift
-    if not seq > sy:
-        return False, seq, 0.0
-    dep = (seq - sy) / (3.0 * G + hard_fn(ep, p))
-    for _ in range(3):
-        f = seq - 3.0 * G * dep - (yield_fn(ep + dep, p) + shift)
-        dep += f / (3.0 * G + hard_fn(ep + dep, p))
-    if dep < 0.0:
-        dep = 0.0
-    return True, seq - 3.0 * G * dep, dep
 
 
 @nb.njit(inline="always")
