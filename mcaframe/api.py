@@ -222,9 +222,14 @@ class Simulation:
                                "status": "completed" if self.done else "partial"}
         if self.rows:
             out.update(self.scene.summarize(integ, self.rows))
+        scene_why = out.pop("unverified_reason", None)
+        if self.done and scene_why:
+            # as a command-line run: a scene that cannot vouch for its headline result
+            out["status"] = "unverified"
+            out["unverified"] = {"reason": str(scene_why), "source": "scene"}
         out["energy"] = integ.energies()
         out["energy_residual"] = chk = energy_check(out["energy"])
-        if self.done and chk["relative"] > WARN_RESIDUAL:
+        if self.done and chk["relative"] > WARN_RESIDUAL and "unverified" not in out:
             # as a command-line run: a balance that does not close is not vouched for
             out["status"] = "unverified"
             out["unverified"] = {"reason": f"energy balance residual {100 * chk['relative']:.3g} "

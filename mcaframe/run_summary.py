@@ -38,7 +38,14 @@ def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, 
             if status == "completed":
                 raise
             warnings.append(f"the scene's results could not be computed from the partial run ({e})")
-        if status != "completed" and "regime" in summary:
+        # a scene that cannot vouch for its headline result (a tension fit that failed its
+        # checks) says why; a run that reached its end is then 'unverified', not 'completed'
+        scene_why = summary.pop("unverified_reason", None)
+        if scene_why and status == "completed":
+            status = "unverified"
+            summary["unverified"] = {"reason": str(scene_why), "source": "scene"}
+            warnings.append(f"the run is 'unverified': {scene_why}")
+        if status not in ("completed", "unverified") and "regime" in summary:
             summary["regime_note"] = (f"from a run that ended '{status}' at step {integ.step} of "
                                       f"{nsteps}: the pass is not complete")
     summary["energy"] = integ.energies()

@@ -292,6 +292,9 @@ class Tension(Scene):
                         "apparent_modulus_Pa": None, "apparent_poisson_ratio": None})
             warn.append("elastic fit refused (values withheld; the raw fit is in elastic_fit): "
                         + "; ".join(problems))
+            # the run's headline result is E and nu: without them it is not 'completed'
+            out["unverified_reason"] = ("the elastic fit failed its checks, so E and nu are "
+                                        "withheld: " + "; ".join(problems))
         else:
             out.update({k: fit[k] for k in ("youngs_modulus_Pa", "poisson_ratio",
                                             "apparent_modulus_Pa", "apparent_poisson_ratio")})
