@@ -13,7 +13,9 @@ finest one, or for a model choice the one named below), probe by probe:
 
 * ``labels``: how many of the 3 probes get a different regime (wear_depth rule);
 * ``worn``: the sum over the probes of |worn mass - reference worn mass|, in micrograms;
-* ``bonds``: the sum over the probes of |broken bonds - reference|.
+* ``bonds``: the sum over the probes of |broken bonds - reference|;
+* the largest |energy residual| of the setting's probes; a run above the 2 % bound ends
+  ``unverified`` and its regime is marked "?" (it is counted, not hidden).
 
 The cost is the stepping wall time (``run.wall_time_s`` of each summary, the kernel compile
 excluded), summed over the probes, relative to the reference; the element-steps ratio is exact
@@ -67,12 +69,14 @@ def collect(dirs: dict[str, Path]) -> dict:
         if folder is None:
             continue
         for r in _rows(folder):
-            if r["status"] not in ("completed",):
+            if r["status"] not in ("completed", "unverified"):
                 continue
             wall, es = _stepping(folder, r)
             out.setdefault(source, {}).setdefault(_case(r, source), {})[r["laws.adhesion.stress"]] = {
                 "label": r["regime"], "worn_ug": float(r["wear_mass_kg"] or 0) * 1e9,
-                "bonds": int(float(r["broken_bonds"] or 0)), "wall": wall, "esteps": es}
+                "bonds": int(float(r["broken_bonds"] or 0)), "wall": wall, "esteps": es,
+                "unverified": r["status"] == "unverified",
+                "residual": float(r.get("energy_residual") or "nan")}
     return out
 
 
@@ -93,7 +97,10 @@ def table(data: dict) -> list[dict]:
             rows.append({
                 "knob": knob, "setting": LABEL.get(c, c), "reference": LABEL.get(ref, ref),
                 "probes": len(probes),
-                "labels": [C[p]["label"][0].upper() for p in probes],
+                # an unverified run (energy balance above 2 %) is marked with "?"
+                "labels": [C[p]["label"][0].upper() + ("?" if C[p]["unverified"] else "")
+                           for p in probes],
+                "max_residual": max(abs(C[p]["residual"]) for p in probes),
                 "labels_differ": sum(C[p]["label"] != R[p]["label"] for p in probes),
                 "worn_diff_ug": sum(abs(C[p]["worn_ug"] - R[p]["worn_ug"]) for p in probes),
                 "bonds_diff": sum(abs(C[p]["bonds"] - R[p]["bonds"]) for p in probes),
@@ -106,13 +113,15 @@ def table(data: dict) -> list[dict]:
 
 def markdown(rows: list[dict]) -> str:
     lines = ["| knob | setting | regimes at 0.3 / 0.6 / 0.9 σb | labels ≠ ref | Δ worn mass "
-             "[µg] | Δ broken bonds | wall time ÷ ref | element-steps ÷ ref |",
-             "|---|---|---|---|---|---|---|---|"]
+             "[µg] | Δ broken bonds | max energy residual | wall time ÷ ref | "
+             "element-steps ÷ ref |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ref = "" if r["setting"] != r["reference"] else " (ref)"
         lines.append(f"| {r['knob']} | {r['setting']}{ref} | {' '.join(r['labels'])} | "
                      f"{r['labels_differ']} of {r['probes']} | {r['worn_diff_ug']:.2f} | "
-                     f"{r['bonds_diff']} | {r['wall_ratio']:.2f} | {r['esteps_ratio']:.2f} |")
+                     f"{r['bonds_diff']} | {100 * r['max_residual']:.2g} % | "
+                     f"{r['wall_ratio']:.2f} | {r['esteps_ratio']:.2f} |")
     return "\n".join(lines)
 
 
@@ -127,11 +136,15 @@ def plot(rows: list[dict], path: Path) -> None:
         ax.plot([r["wall_ratio"] for r in rs], [r["worn_diff_ug"] for r in rs], m + "-",
                 label=k.split(" (")[0], alpha=0.8)
         for r in rs:
+            if r["setting"] == r["reference"]:
+                continue                      # every reference sits at (1, 0)
             ax.annotate(r["setting"].replace(" (default)", ""), (r["wall_ratio"], r["worn_diff_ug"]),
                         fontsize=6, xytext=(3, 3), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_xlabel("cost: stepping wall time ÷ the knob's reference setting")
     ax.set_ylabel("error: Σ |Δ worn mass| over 3 σ0 probes [µg]")
+    ax.annotate("every reference setting", (1.0, 0.0), fontsize=6, xytext=(-60, 8),
+                textcoords="offset points")
     ax.set_title("Speed against accuracy on the paper's scene (d = 25 µm, K_e = 1.2 GPa, μ = 0)",
                  fontsize=9)
     ax.legend(fontsize=7)
