@@ -42,7 +42,8 @@ class Integrator:
     def __init__(self, system, model, *, dt: float | None = None, dt_factor: float = DT_DEFAULT,
                  damping: float = 0.0, drag: float = 0.0, ramp_time: float = 0.0,
                  mean_stress_iterations: int = 2, parallel: bool = False,
-                 stop_on_break: bool = False, source: str = "", dt_key: str = "run.dt"):
+                 stop_on_break: bool = False, source: str = "", dt_key: str = "run.dt",
+                 uniform: bool | None = None):
         self.sys = system
         self.model = model
         mat = system.scene.materials
@@ -78,8 +79,13 @@ class Integrator:
         self.step = 0
         # one material and one element size (so one mass, one inertia and one face area): the
         # kernel's constant-coefficient path
+        # (``uniform=False`` asks for the general path even then: the conformance kit, whose
+        # two-element scenes test a law, not the core's paths, and whose kernel compiles in
+        # 12-14 s instead of 16-18 s that way; tests/test_kernel_variants.py checks that the
+        # paths agree)
         E = system.E
-        self.uniform = bool(system.n > 0 and np.all(system.EI[L.IMAT] == 0)
+        self.uniform = bool(uniform is not False and system.n > 0
+                            and np.all(system.EI[L.IMAT] == 0)
                             and all(np.all(E[f] == E[f, 0]) for f in (L.ERAD, L.EMASS, L.EJ))
                             and np.all(system.PF[L.PAREA] == system.face_area))
         self.kernel = model.kernel(parallel=parallel, uniform=self.uniform)

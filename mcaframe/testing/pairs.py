@@ -90,7 +90,10 @@ def _dt(c: _Ctx, system: System, model: Model) -> float | None:
 
 
 def _integrator(c: _Ctx, s: System, model: Model, parallel: bool = False) -> Integrator:
-    return Integrator(s, model, dt=_dt(c, s, model), parallel=parallel)
+    # the general (per-material) path of the kernel: the checks test the law through the core,
+    # and this kernel compiles about a quarter faster than the constant-coefficient one (the
+    # plugin author's edit loop); the core's own suite checks that the two paths agree
+    return Integrator(s, model, dt=_dt(c, s, model), parallel=parallel, uniform=False)
 
 
 def stiffness_limit_honoured(c: _Ctx, k: float) -> str:
@@ -108,7 +111,7 @@ def stiffness_limit_honoured(c: _Ctx, k: float) -> str:
     lattice = 0.5 * D / mat.p_wave_speed()           # the lattice's own limit (integrator)
     if 1.02 * lim < lattice:
         try:
-            Integrator(s, model, dt=1.02 * lim)
+            Integrator(s, model, dt=1.02 * lim, uniform=False)
         except UnstableTimeStep:
             pass
         else:
@@ -116,7 +119,7 @@ def stiffness_limit_honoured(c: _Ctx, k: float) -> str:
                         f"stiffness was accepted")
         ok = min(0.5 * lim, 0.9 * lattice)
         try:
-            Integrator(_pair(c, bonded=False, swap=False)[0], model, dt=ok)
+            Integrator(_pair(c, bonded=False, swap=False)[0], model, dt=ok, uniform=False)
         except UnstableTimeStep as e:
             raise _Fail(f"a time step {ok:.3e} s, half the stability limit {lim:.3e} s, was "
                         f"refused: {e}")
