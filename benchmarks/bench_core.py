@@ -90,8 +90,12 @@ def mca_integrator(n_target, laws, parallel):
 # --------------------------------------------------------------------------------------------
 # the bare spring-lattice kernel (reference)
 # --------------------------------------------------------------------------------------------
-def make_bare(parallel: bool):
+def make_bare(parallel: bool, dtype=np.float64):
+    """The bare kernel; ``dtype=np.float32`` gives it float32 arithmetic throughout (constants
+    and accumulators of that type, so nothing is promoted; ``bench_float32.py``)."""
     loop = nb.prange if parallel else range
+    half = dtype(0.5)
+    zero = dtype(0.0)
 
     @nb.njit(parallel=parallel, fastmath=False, nogil=True)
     def bare_steps(nsteps, dt, X, V, F, minv, pi, pj, r0, k, PFX, PFY, off, adj):
@@ -99,8 +103,8 @@ def make_bare(parallel: bool):
         P = pi.shape[0]
         for _ in range(nsteps):
             for i in loop(N):
-                V[0, i] += 0.5 * dt * F[0, i] * minv[i]
-                V[1, i] += 0.5 * dt * F[1, i] * minv[i]
+                V[0, i] += half * dt * F[0, i] * minv[i]
+                V[1, i] += half * dt * F[1, i] * minv[i]
                 X[0, i] += dt * V[0, i]
                 X[1, i] += dt * V[1, i]
             for p in loop(P):
@@ -108,13 +112,13 @@ def make_bare(parallel: bool):
                 j = pj[p]
                 dx = X[0, j] - X[0, i]
                 dy = X[1, j] - X[1, i]
-                r = math.sqrt(dx * dx + dy * dy)
+                r = np.sqrt(dx * dx + dy * dy)
                 f = k * (r - r0[p]) / r
                 PFX[p] = f * dx
                 PFY[p] = f * dy
             for i in loop(N):
-                fx = 0.0
-                fy = 0.0
+                fx = zero
+                fy = zero
                 for q in range(off[i], off[i + 1]):
                     p = adj[q]
                     if p >= 0:
@@ -126,8 +130,8 @@ def make_bare(parallel: bool):
                         fy -= PFY[p]
                 F[0, i] = fx
                 F[1, i] = fy
-                V[0, i] += 0.5 * dt * fx * minv[i]
-                V[1, i] += 0.5 * dt * fy * minv[i]
+                V[0, i] += half * dt * fx * minv[i]
+                V[1, i] += half * dt * fy * minv[i]
         return nsteps
 
     return bare_steps

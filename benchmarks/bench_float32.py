@@ -2,9 +2,9 @@
 
     python benchmarks/bench_float32.py [--rounds 5] [--n 40000]
 
-The bare 6-bond spring kernel of ``bench_core.py`` (the ceiling of any MCA step on this lattice)
-in float64 and in float32 *arithmetic* (every array, constant and accumulator float32, so no
-promotion), serial and on 2 threads, interleaved over ``--rounds`` rounds: the ratio f32 / f64
+The bare 6-bond spring kernel of ``bench_core.py`` (``make_bare(parallel, dtype)``; the ceiling
+of any MCA step on this lattice) in float64 and in float32 *arithmetic* (every array, constant
+and accumulator float32, so no promotion), serial and on 2 threads, interleaved over ``--rounds`` rounds: the ratio f32 / f64
 is the most a float32 path of the MCA step could gain, since the MCA step does more arithmetic
 per byte than the bare kernel.
 
@@ -32,53 +32,6 @@ if str(_HERE) not in sys.path:
 import bench_core as bc  # noqa: E402
 
 
-def make_bare32(parallel: bool):
-    """bench_core.make_bare with float32 constants and accumulators."""
-    loop = nb.prange if parallel else range
-    half = np.float32(0.5)
-    zero = np.float32(0.0)
-
-    @nb.njit(parallel=parallel, fastmath=False, nogil=True)
-    def bare_steps(nsteps, dt, X, V, F, minv, pi, pj, r0, k, PFX, PFY, off, adj):
-        N = X.shape[1]
-        P = pi.shape[0]
-        hdt = half * dt
-        for _ in range(nsteps):
-            for i in loop(N):
-                V[0, i] += hdt * F[0, i] * minv[i]
-                V[1, i] += hdt * F[1, i] * minv[i]
-                X[0, i] += dt * V[0, i]
-                X[1, i] += dt * V[1, i]
-            for p in loop(P):
-                i = pi[p]
-                j = pj[p]
-                dx = X[0, j] - X[0, i]
-                dy = X[1, j] - X[1, i]
-                r = np.sqrt(dx * dx + dy * dy)
-                f = k * (r - r0[p]) / r
-                PFX[p] = f * dx
-                PFY[p] = f * dy
-            for i in loop(N):
-                fx = zero
-                fy = zero
-                for q in range(off[i], off[i + 1]):
-                    p = adj[q]
-                    if p >= 0:
-                        fx += PFX[p]
-                        fy += PFY[p]
-                    else:
-                        p = -p - 1
-                        fx -= PFX[p]
-                        fy -= PFY[p]
-                F[0, i] = fx
-                F[1, i] = fy
-                V[0, i] += hdt * fx * minv[i]
-                V[1, i] += hdt * fy * minv[i]
-        return nsteps
-
-    return bare_steps
-
-
 class Bare32(bc.Bare):
     def __init__(self, sysm, parallel, dt):
         super().__init__(sysm, parallel, dt)
@@ -87,7 +40,7 @@ class Bare32(bc.Bare):
             setattr(self, name, getattr(self, name).astype(f))
         self.k = f(self.k)
         self.dt = f(self.dt)
-        self.kernel = make_bare32(parallel)
+        self.kernel = bc.make_bare(parallel, np.float32)
 
 
 def energy(b) -> float:
