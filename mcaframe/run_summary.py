@@ -55,11 +55,14 @@ def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, 
         why = (f"energy balance residual {chk['residual_J']:.3e} J is "
                f"{100 * chk['relative']:.3g} % of the energy scale {chk['scale_J']:.3e} J, "
                f"above the bound of {100 * WARN_RESIDUAL:g} %")
-        if status == "completed":
+        if status in ("completed", "unverified"):
             # the run reached its end, but a balance that does not close means the integration
-            # did not follow the model: its results are written, not vouched for
+            # did not follow the model: its results are written, not vouched for (the first
+            # reason given; a scene's own reason, if any, is kept beside it)
             status = "unverified"
-            summary["unverified"] = {"reason": why, "bound": WARN_RESIDUAL}
+            also = summary.get("unverified", {}).get("reason")
+            summary["unverified"] = {"reason": why, "bound": WARN_RESIDUAL,
+                                     **({"scene_reason": also} if also else {})}
             if "regime" in summary:
                 summary["regime_note"] = f"from a run whose {why}: not vouched for"
             why += ("; the run is 'unverified' (a smaller run.dt_factor or sliding velocity "

@@ -162,7 +162,8 @@ def test_summary_has_no_nan_when_the_fit_has_no_points(tmp_path):
     assert any("elastic_fit.r2_stress" in w for w in s["warnings"])
     # a run whose headline result (E, nu) is withheld does not say "completed"
     assert s["status"] == "unverified" and r.returncode == 4, (s["status"], r.returncode)
-    assert "elastic fit" in s["unverified"]["reason"]
+    u = s["unverified"]
+    assert "elastic fit" in u["reason"] + u.get("scene_reason", "")
 
 
 # --- kills -----------------------------------------------------------------------------------

@@ -106,7 +106,10 @@ def test_plastic_tension_near_incompressibility_closes_its_energy_balance(tmp_pa
     in one row); now the energy balance closes to well under 1 %."""
     s = run_recipe(load_recipe(TENSION, SMALL + [f"material.poisson_ratio={nu}"]), tmp_path,
                    progress=False, quiet=True)
-    assert s["status"] == "completed"
+    # the run ends; at this strain rate its elastic fit is not established (the scene then says
+    # "unverified", source scene), but never for its energy balance
+    assert s["status"] in ("completed", "unverified")
+    assert s["status"] == "completed" or s["unverified"].get("source") == "scene", s["unverified"]
     e = s["energy"]
     assert e["external_work"] > 0
     assert abs(e["balance_residual"]) < 0.01 * e["external_work"]

@@ -15,7 +15,7 @@ from mcaframe.recipe import load_recipe
 
 ROOT = Path(__file__).resolve().parents[1]
 TENSION = ROOT / "recipes" / "uniaxial_tension.toml"
-SMALL = ["scene.columns=16", "scene.rows=8", "scene.strain=0.3", "scene.strain_rate='5000 1/s'",
+SMALL = ["scene.columns=16", "scene.rows=8", "scene.strain=0.3", "scene.strain_rate='1000 1/s'",
          "scene.plastic_strain_rate='50000 1/s'", "run.parallel=false", "run.output_every=40"]
 
 

@@ -22,7 +22,7 @@ from mcaframe import runner
 ROOT = Path(__file__).resolve().parents[1]
 TENSION = ROOT / "recipes" / "uniaxial_tension.toml"
 ASPERITY = ROOT / "recipes" / "asperity_contact.toml"
-SMALL = ["scene.columns=16", "scene.rows=8", "scene.strain=0.3", "scene.strain_rate='5000 1/s'",
+SMALL = ["scene.columns=16", "scene.rows=8", "scene.strain=0.3", "scene.strain_rate='1000 1/s'",
          "scene.plastic_strain_rate='50000 1/s'", "run.parallel=false", "run.output_every=40"]
 
 
@@ -68,7 +68,7 @@ def summary(folder):
 
 @pytest.fixture(scope="module")
 def full(tmp_path_factory):
-    """The uninterrupted reference run (to fracture, about 3400 steps)."""
+    """The uninterrupted reference run (to fracture, about 7000 steps)."""
     out = tmp_path_factory.mktemp("full")
     assert run(out, 'outputs.checkpoint="ck.h5"') == 0
     return out

@@ -170,3 +170,24 @@ def test_unrepresentable_material_is_not_a_plain_result(tmp_path):
     assert withheld or flagged
     assert 0.0 < ef["strain_range"][0] < ef["strain_range"][1] and ef["points"] >= 1
     assert math.isfinite(ef["r2_stress"])
+
+
+@pytest.mark.parametrize("rate, status", [("5000 1/s", "unverified"), ("1000 1/s", "completed")])
+def test_a_run_whose_elastic_fit_fails_is_unverified(tmp_path, rate, status):
+    """A small specimen pulled at 5000/s reaches the fit's strain cap before the ramp has settled,
+    so the fit falls back to rows far into the plastic range (R^2 0.06, E < 0): E and nu are
+    withheld, and the run must not say "completed" (exit 4, the fit's problems as the reason,
+    its energy balance closed).  At 1000/s the same specimen gives a fit that holds."""
+    small = ["scene.columns=16", "scene.rows=8", "scene.strain=0.3", f"scene.strain_rate='{rate}'",
+             "scene.plastic_strain_rate='50000 1/s'", "run.parallel=false", "run.output_every=40",
+             "outputs.plots=false"]
+    s = run_recipe(load_recipe(RECIPE, small), tmp_path, progress=False, quiet=True)
+    assert s["status"] == status
+    assert s["energy_residual"]["relative"] < 0.02
+    if status == "unverified":
+        assert s["run"]["exit_code"] == 4
+        assert s["unverified"]["source"] == "scene"
+        assert "elastic fit" in s["unverified"]["reason"]
+        assert s["youngs_modulus_Pa"] is None and not s["elastic_fit"]["ok"]
+    else:
+        assert s["elastic_fit"]["ok"] and s["youngs_modulus_Pa"] is not None
