@@ -232,11 +232,11 @@ class Simulation:
         if self.done and chk["relative"] > WARN_RESIDUAL:
             # as a command-line run: a balance that does not close is not vouched for
             out["status"] = "unverified"
-            scene = out.get("unverified", {}).get("reason")
+            also = out.get("unverified", {}).get("reason")
             out["unverified"] = {"reason": f"energy balance residual {100 * chk['relative']:.3g} "
                                            f"% above the bound of {100 * WARN_RESIDUAL:g} %",
                                  "bound": WARN_RESIDUAL,
-                                 **({"scene_reason": scene} if scene else {})}
+                                 **({"scene_reason": also} if also else {})}
         out["run"] = {"steps": self.step, "total_steps": self.total_steps, "dt_s": integ.dt,
                       "simulated_time_s": integ.t, "elements": integ.sys.n,
                       "bonds_initial": integ.sys.nbond0, "compile_time_s": self.compile_time_s}

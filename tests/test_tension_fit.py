@@ -183,6 +183,15 @@ def test_a_run_whose_elastic_fit_fails_is_unverified(tmp_path, rate, status):
              "outputs.plots=false"]
     s = run_recipe(load_recipe(RECIPE, small), tmp_path, progress=False, quiet=True)
     assert s["status"] == status
+    # the Python API says the same
+    import mcaframe
+    sim = mcaframe.load(RECIPE, overrides={
+        "scene.columns": 16, "scene.rows": 8, "scene.strain": 0.3, "scene.strain_rate": rate,
+        "scene.plastic_strain_rate": "50000 1/s", "run.parallel": False, "run.output_every": 40})
+    sim.run()
+    api = sim.summary()
+    assert api["status"] == status
+    assert api.get("unverified", {}).get("source") == s.get("unverified", {}).get("source")
     assert s["energy_residual"]["relative"] < 0.02
     if status == "unverified":
         assert s["run"]["exit_code"] == 4
