@@ -19,6 +19,10 @@ Cases (same inputs in both trees):
 * ``scene-serial`` / ``scene-parallel``: the paper's scene (``recipes/asperity_contact.toml``,
   all five law families on) from the middle of its pass, where the asperities are in contact.
 
+After the timed rounds both workers have stepped the same steps from the same state, so each
+prints a SHA-256 digest of its state arrays (E, EI, PF, PI) and the report says whether the two
+trajectories are bit-identical ("state bit-identical" / "DIFFERS").
+
 ``--check-identity RECIPE`` instead runs a whole recipe in both trees and compares the final
 checkpoints array by array (float64 bit-identity of a refactoring).
 """
