@@ -16,7 +16,7 @@ Caching, in two levels:
   ``<cache>/kernels/step_<hash>.py`` and imports it; the kernel is compiled with
   ``cache=True``, so a fresh process loads the machine code instead of compiling again.
   ``<hash>`` covers the template, :mod:`mcaframe.layout`, :mod:`mcaframe.kernel.control`,
-  :mod:`mcaframe.kernel.return_map`, the source files of the law
+  :mod:`mcaframe.kernel.hooke`, :mod:`mcaframe.kernel.return_map`, the source files of the law
   functions and of the jitted functions and project modules they reach through their globals,
   the switches and the Numba and Python versions, so an edited law, helper or core gets a new
   file (Numba's own cache checks only the timestamp of the file that holds the kernel, not of
@@ -53,6 +53,7 @@ import numba as nb
 from .. import _numba_cache as _nbc
 from .. import layout as _layout
 from . import control as _control
+from . import hooke as _hooke
 from . import return_map as _return_map
 from . import template as _template
 from .control import (  # noqa: F401  (re-exported: the control vector layout)
@@ -243,7 +244,8 @@ def _build(fams, many, parallel, secant, uniform, rows=()):
         h = hashlib.sha256(source.encode())
         h.update(Path(_layout.__file__).read_bytes())
         h.update(Path(_control.__file__).read_bytes())
-        h.update(Path(_return_map.__file__).read_bytes())
+        for core_law in (_hooke, _return_map):      # the template's default law functions
+            h.update(Path(core_law.__file__).read_bytes())
         for path in sorted(_source_files(fns.values())):
             h.update(path.encode())
             h.update(Path(path).read_bytes())

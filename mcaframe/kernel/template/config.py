@@ -26,6 +26,9 @@ from mcaframe.kernel.control import (  # noqa: E402,F401
     BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
     C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, KBLK, UNBONDED,
 )
+# the defaults of an elasticity law that is not given (the many-body law's Hooke increments,
+# seed eq. 4) and of a plasticity law's return map: the same functions the bundled laws call
+from mcaframe.kernel.hooke import hooke_normal, hooke_shear  # noqa: E402
 from mcaframe.kernel.return_map import radial_return  # noqa: E402
 from mcaframe.layout import (  # noqa: E402,F401
     AADH, ACONT, AREL, ADAMP, AFRAC, AFRIC, APLAS, ARXD, ARXF, ARYD, ARYF, AWEXT, AWINT, ABROKEN,
@@ -83,18 +86,6 @@ def _noop_limit_state(sig, tau, st, k, p):
     return 0.0
 
 
-# the pair stress update when compose() is given no elasticity law (and for the parts
-# imported on their own): the many-body law's Hooke increments (seed eq. 4)
-@nb.njit(inline="always")
-def _hooke_normal(s, de, dsm, G, A, p):
-    return s + (2.0 * G * de + A * dsm)
-
-
-@nb.njit(inline="always")
-def _hooke_shear(t, dg, G, p):
-    return t + 2.0 * G * dg
-
-
 # >>> configuration (kernel.compose replaces this block)
 PLAST = FRAC = ADH = FRIC = FRIC_ST = SECANT = UNIFORM = False
 MANY = True
@@ -108,7 +99,7 @@ fric_fn = _noop_fric
 # defaults of the roles a law may leave out (set here, after the block, so that a generated
 # block names only the functions its laws give)
 _g = globals()
-for _role, _fn in (("el_n", _hooke_normal), ("el_t", _hooke_shear), ("yield_fn", _zero_of_ep),
+for _role, _fn in (("el_n", hooke_normal), ("el_t", hooke_shear), ("yield_fn", _zero_of_ep),
                    ("hard_fn", _zero_of_ep),
                    ("ret_fn", _radial_return if PLAST and "yield_fn" in _g else _noop_return),
                    ("fric_upd", _noop_update), ("fric_st", _noop_limit_state)):

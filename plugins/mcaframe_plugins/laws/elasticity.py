@@ -15,22 +15,9 @@ hexagonal lattice of normal and shear springs k_n, k_t has the 2D nu' = (k_n - k
 (3 k_n + k_t) <= 1/3; here k_n = k_t = 2G, so nu' = 0 and E' = 2G whatever the input nu;
 measured in ``tests/test_law_swap.py`` and ``tests/test_tension_elastic.py``).
 """
-import numba as nb
-
 from mcaframe.hookspecs import hookimpl
+from mcaframe.kernel.hooke import hooke_normal, hooke_shear
 from mcaframe.laws import Law
-
-
-@nb.njit(inline="always")
-def hooke_normal(s, de, dsm, G, A, p):
-    """A half's normal stress after the strain increment de and the mean-stress increment dsm."""
-    return s + (2.0 * G * de + A * dsm)
-
-
-@nb.njit(inline="always")
-def hooke_shear(t, dg, G, p):
-    """A half's shear stress after the (tensorial) shear strain increment dg."""
-    return t + 2.0 * G * dg
 
 
 _FUNCTIONS = {"normal": hooke_normal, "shear": hooke_shear}
