@@ -94,6 +94,11 @@ class Scene:
         return {"step": integ.step, "time_s": integ.t}
 
     def summarize(self, integ, rows: list[dict]) -> dict:
+        """The scene's results for ``summary.json``.  Reserved keys: ``warnings`` (a list of
+        notes, shown first), and ``unverified_reason`` (a string): the scene cannot vouch for
+        its headline result (the tension scene: an elastic fit that fails its checks).  A run
+        that reached its end then ends ``"unverified"`` (exit 4) with this reason, in the CLI
+        and in the API (:mod:`mcaframe.run_summary`, :meth:`mcaframe.api.Simulation.summary`)."""
         return {}
 
     def plot(self, rows: list[dict], summary: dict, out_dir) -> list[str]:
