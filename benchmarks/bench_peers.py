@@ -262,6 +262,7 @@ LABELS = {
     "harmonic": "LAMMPS harmonic bonds + granular",
     "mca_elastic": "mcaframe elastic block",
     "mca_all": "mcaframe, all 5 families on, none acting",
+    "mca_all_full": "  the same, quiet steps off",
     "bare": "bare 6-bond kernel (bench_core)",
 }
 
@@ -280,6 +281,9 @@ class McaVariant:
         else:
             laws = bc.LAWS["elastic"] if kind == "mca_elastic" else ALL_ON
             self.obj = bc.mca_integrator(n, laws, par)
+            # (the same kernel with its quiet steps switched off at run time:
+            # run.quiet_steps = false)
+            self.obj.quiet_steps = kind != "mca_all_full"
             self.n = self.obj.sys.n
         self.obj.advance(2)                               # compile (or load the cached kernel)
         self.steps = None
@@ -380,7 +384,7 @@ def main(argv=None):
                 variants[(style, r)] = LmpVariant(lmp, inp, r, n, wd)
     if "mcaframe" not in args.skip:
         t = time.perf_counter()
-        for kind in ("mca_elastic", "mca_all", "bare"):
+        for kind in ("mca_elastic", "mca_all", "mca_all_full", "bare"):
             for p in pars:
                 variants[(kind, p)] = McaVariant(kind, args.n, p > 1, p)
         print(f"mcaframe kernels ready in {time.perf_counter() - t:.1f} s "
@@ -408,7 +412,7 @@ def main(argv=None):
           + f" on {os.cpu_count()} CPUs")
     hdr = f"{'':44}" + "".join(f"{f'{p} rank/thr':>24}" for p in pars)
     print(hdr)
-    order = [s for s in LMP_STYLES] + ["mca_elastic", "mca_all", "bare"]
+    order = [s for s in LMP_STYLES] + ["mca_elastic", "mca_all", "mca_all_full", "bare"]
     for kind in order:
         if (kind, pars[0]) not in variants:
             continue
@@ -439,6 +443,7 @@ def main(argv=None):
              ("mca_elastic", "bare", "elastic block / bare kernel", ">= 0.35"),
              ("mca_elastic", "mca_all", "cost of all families on (none acting) / elastic",
               "<= 1.3"),
+             ("mca_elastic", "mca_all_full", "  the same with quiet steps off", ""),
              ("mca_elastic", "harmonic", "elastic block / LAMMPS harmonic + granular", ""),
              ("mca_elastic", "bpm_spring", "elastic block / LAMMPS bpm/spring + granular", ""),
              ("bare", "harmonic", "bare kernel / LAMMPS harmonic + granular", "")]

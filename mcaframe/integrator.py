@@ -30,8 +30,9 @@ import numpy as np
 
 from . import layout as L
 from .errors import UnstableTimeStep
-from .kernel import (C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP,
-                     C_SKIN2, C_STOP_BREAK, C_TVISC, FACE, N_CTRL)
+from .kernel import (C_ADH_INTER, C_ALLB, C_DRAG, C_EQH, C_LX, C_LY, C_NCH, C_NITER, C_NQUIET, C_PMOD,
+                     C_QKG, C_QKP, C_QKZ, C_QUIET, C_RAMP, C_SKIN2, C_STOP_BREAK, C_TVISC, FACE,
+                     N_CTRL)
 from .snapshot import Snapshot
 
 DT_LIMIT = 0.5      # stable up to 0.5 d/c_p (hexagonal packing, with rotations)
@@ -43,9 +44,12 @@ class Integrator:
                  damping: float = 0.0, drag: float = 0.0, ramp_time: float = 0.0,
                  mean_stress_iterations: int = 2, parallel: bool = False,
                  stop_on_break: bool = False, source: str = "", dt_key: str = "run.dt",
-                 uniform: bool | None = None):
+                 uniform: bool | None = None, quiet_steps: bool = True):
         self.sys = system
         self.model = model
+        # the quiet steps of an all-bonded block (QUIET in mcaframe/kernel/template/config.py):
+        # exact, so on by default; off (False) runs passes 5 and 6 on every step, for A/B checks
+        self.quiet_steps = bool(quiet_steps)
         mat = system.scene.materials
         cp = max(m.p_wave_speed(system.plane) for m in mat)
         self.cp = cp
@@ -88,7 +92,16 @@ class Integrator:
                             and np.all(system.EI[L.IMAT] == 0)
                             and all(np.all(E[f] == E[f, 0]) for f in (L.ERAD, L.EMASS, L.EJ))
                             and np.all(system.PF[L.PAREA] == system.face_area))
-        self.kernel = model.kernel(parallel=parallel, uniform=self.uniform)
+        # quiet steps (QUIET in mcaframe/kernel/template/config.py) are compiled for a block
+        # whose pairs are all bonded at the start (a specimen, a body before contact); a scene
+        # of bodies in contact does without them and their compile time
+        self.quiet_steps = self.quiet_steps and bool(np.all(system.PI[L.QSTATE] == 1))
+        one_body = system.n > 0 and bool(np.all(system.EI[L.IBODY] == system.EI[L.IBODY, 0]))
+        # (the kernel's variant flags, for model.kernel; also for the serial twin of a
+        # parallel run, runner._earns_its_compile)
+        self.kernel_options = dict(uniform=self.uniform, quiet=self.quiet_steps,
+                                   quiet_rows=self.quiet_steps and one_body)
+        self.kernel = model.kernel(parallel=parallel, **self.kernel_options)
         el_vars, pair_vars, _ = model.state_layout()
         system.set_law_state(el_vars, pair_vars)
         system.adh_range = model.adhesion_range()
@@ -103,6 +116,9 @@ class Integrator:
         ctrl[C_DRAG] = drag
         ctrl[C_PMOD] = max(m.p_wave_modulus(system.plane) for m in mat)
         ctrl[C_STOP_BREAK] = 1.0 if stop_on_break else 0.0
+        # the two halves of every pair carry equal stresses (QFAST in the step template)
+        ctrl[C_EQH] = 1.0 if (np.array_equal(system.PF[L.PSA], system.PF[L.PSB])
+                              and np.array_equal(system.PF[L.PTA], system.PF[L.PTB])) else 0.0
         self.ctrl = ctrl
         self.acc = np.zeros(len(L.ACC_FIELDS))
         self.on_break: Callable[["Integrator"], None] | None = None
@@ -143,6 +159,7 @@ class Integrator:
         while left > 0:
             nb0 = self.acc[L.ABROKEN]
             self._set_all_bonded()
+            self._set_quiet()
             done = self.kernel(left, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
                                self.ctrl, *self.model.param_arrays(), s.ES, s.PS,
                                self.acc)
@@ -163,6 +180,35 @@ class Integrator:
         # which needs a fracture law, and with one those loops are not compiled)
         self.ctrl[C_ALLB] = 1.0 if bool((self.sys.PI[L.QSTATE] == 1).all()) else 0.0
 
+    def _set_quiet(self) -> None:
+        """The quiet-step slots of ``ctrl`` for the coming call: the laws' level Q when every
+        pair is bonded (else 0: no quiet steps), and the geometry factors of the stress bound
+        (mcaframe/kernel/template/config.py, QUIET)."""
+        c = self.ctrl
+        c[C_QUIET] = 0.0
+        if not self.quiet_steps or c[C_ALLB] < 0.5:
+            return
+        q = self.model.quiet_level()
+        s = self.sys
+        if q is None or not q > 0.0 or s.E.shape[1] == 0:
+            return
+        E, EI, PF, PI, MAT = s.E, s.EI, s.PF, s.PI, s.MAT
+        n = E.shape[1]
+        mi = EI[L.IMAT]
+        i, j = PI[L.QI], PI[L.QJ]
+        area = np.bincount(i, PF[L.PAREA], n) + np.bincount(j, PF[L.PAREA], n)
+        deg = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+        rv = E[L.ERAD] * MAT[mi, L.MRHO] / E[L.EMASS]     # R_i / V_i, as pass 5
+        c[C_QKG] = float(np.max(rv * area))
+        c[C_QKP] = float(np.max(np.abs(MAT[mi, L.MWP]) * deg))
+        c[C_QKZ] = float(np.max(np.abs(MAT[mi, L.MWZ])))
+        c[C_QUIET] = q
+
+    @property
+    def quiet_step_count(self) -> int:
+        """The steps so far on which the kernel skipped passes 5 and 6 (quiet steps)."""
+        return int(self.ctrl[C_NQUIET])
+
     def _set_chunks(self) -> None:
         # the parallel kernel cuts each loop into 4 contiguous chunks per thread (the passes of
         # mcaframe/kernel/template/passes.py)
@@ -174,6 +220,7 @@ class Integrator:
         s = self.sys
         self._set_chunks()
         self._set_all_bonded()
+        self._set_quiet()
         t0 = _time.perf_counter()
         self.kernel(0, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
                     self.ctrl, *self.model.param_arrays(), s.ES, s.PS,

@@ -48,6 +48,17 @@ friction      ``limit(sigma, tau, p) -> the largest |tau| a touching unbonded pa
               ``limit``; its ``limit(sigma, tau, p)`` is the limit at the initial state
 ============  ==================================================================================
 
+Quiet steps (plasticity and fracture, optional): ``Law.quiet_below(p)`` (plain Python) ->
+a stress level Q [Pa] such that, whenever every pair half's normal and shear stress and every
+element's von Mises and mean stress have magnitudes below Q, the law does not act: ``breaks``
+returns False, ``return_map`` does not yield, and the law's state does not change.  In a block
+whose pairs are all bonded (the only pairs adhesion and friction laws touch are unbonded), the
+kernel bounds those magnitudes from the pair stresses each step, and on a step where the bound
+stays below the smallest Q of the scene's laws it skips the element-stress pass and the
+scaling/breaking pass, whose results it knows: the trajectory is bit-identical to the step
+that runs them (``tests/test_quiet_steps.py``).  A law that does not give ``quiet_below``
+runs every step.  ``mcaframe.testing.check_law`` tests the claim on random stress states.
+
 Law state: ``state=(StateVar(name, where, doc, initial, unit), ...)``, ``where`` = ``"element"``
 or ``"pair"``.  The core allocates one float64 row per variable (``initial`` in every new
 element or pair, also in pairs that a neighbour rebuild adds), hands the law its rows as
@@ -69,6 +80,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 FAMILIES = ("elasticity", "plasticity", "fracture", "adhesion", "friction")
+# the families whose laws may say below which stress they cannot act (Law.quiet_below)
+QUIET_FAMILIES = ("plasticity", "fracture")
 REQUIRED_FUNCTIONS = {
     # (elasticity: a law without normal/shear gets the many-body Hooke update of seed eq. 4;
     # plasticity: a law without return_map gets the von Mises radial return with its
@@ -161,6 +174,9 @@ class Law:
     options: dict[str, Any] = field(default_factory=dict)
     range: Callable | None = None       # adhesion only: p -> interaction range [m]
     stiffness: Callable | None = None   # adhesion, optional: p -> max |d traction / d u| [Pa/m]
+    # plasticity and fracture, optional: p -> the stress level Q [Pa] below which the law
+    # cannot act (see "Quiet steps" in the module docstring)
+    quiet_below: Callable | None = None
     version: str = "1"
     package: str = ""                   # set by the registry (see the module docstring)
 
@@ -185,6 +201,10 @@ class Law:
         for fname, fn in self.functions.items():
             if not hasattr(fn, "py_func"):
                 raise LawError(f"{where}: function {fname!r} must be @numba.njit-compiled")
+        if self.quiet_below is not None and (self.family not in QUIET_FAMILIES
+                                             or not callable(self.quiet_below)):
+            raise LawError(f"{where}: quiet_below= is a function p -> stress [Pa], given by "
+                           f"a law of the families {', '.join(QUIET_FAMILIES)} only")
         self.stiffness_estimated = False
         if self.family == "adhesion":
             if self.range is None:

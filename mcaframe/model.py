@@ -5,13 +5,14 @@ K_e between runs reuses the compiled kernel (no recompilation in a sweep).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import kernel as _kernel
 from .errors import UserError
-from .laws import FAMILIES, Law
+from .laws import FAMILIES, QUIET_FAMILIES, Law
 from .registry import laws as _laws, resolve as _resolve
 from .units import to_si
 
@@ -42,14 +43,35 @@ class Model:
         # ("many_body" is the option's name before the elasticity hook, kept for old plugins)
         return bool(el.options.get("mean_stress", el.options.get("many_body", False)))
 
-    def kernel(self, parallel: bool = False, uniform: bool = False):
+    def kernel(self, parallel: bool = False, uniform: bool = False, quiet: bool = False,
+               quiet_rows: bool = False):
+        """The composed step kernel; ``quiet``: with quiet steps where the laws allow them
+        (every plasticity and fracture law gives ``quiet_below``), ``quiet_rows``: and the
+        all-bonded rows on them (see :func:`mcaframe.kernel.compose`)."""
         adh = self.laws.get("adhesion")
         return _kernel.compose(self.functions("plasticity"), self.functions("fracture"),
                                self.functions("adhesion"), self.functions("friction"),
                                elasticity=self.functions("elasticity"),
                                mean_stress=self.mean_stress, parallel=parallel,
                                adhesion_secant=bool(adh is not None and adh.options.get("secant")),
-                               uniform=uniform, state_rows=self.state_layout()[2])
+                               uniform=uniform, state_rows=self.state_layout()[2],
+                               quiet=quiet and self.quiet_level() is not None,
+                               quiet_rows=quiet_rows)
+
+    def quiet_level(self) -> float | None:
+        """The stress level [Pa] below which none of the scene's plasticity and fracture laws
+        acts (the smallest of their ``Law.quiet_below``; inf when neither family is on), or
+        None when one of them does not say (then the kernel has no quiet steps).  A runtime
+        value: it follows the law parameters of the run."""
+        q = math.inf
+        for fam in QUIET_FAMILIES:
+            law = self.laws.get(fam)
+            if law is None:
+                continue
+            if law.quiet_below is None:
+                return None
+            q = min(q, float(law.quiet_below(np.asarray(self.params[fam], dtype=float))))
+        return q
 
     def param_arrays(self):
         """The parameter arrays in the kernel's order (elasticity, plasticity, fracture,

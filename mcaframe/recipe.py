@@ -7,7 +7,8 @@ Sections::
                 tensile_strength
     [laws.<family>]  law = "<plugin name>" | "none", plus that law's parameters
     [run]       dt, dt_factor, damping, drag, mean_stress_iterations, parallel, threads, plane,
-                preset ("default" | "fast" | "accurate", see PRESETS),
+                preset ("default" | "fast" | "accurate", see PRESETS), quiet_steps (true |
+                false: skip the law passes on steps where no law can act; exact),
                 output_every
     [outputs]   mcap, rerun, checkpoint (paths relative to --out), every, every_time, ...
     [plugins]   files = ["my_law.py", ...]: recipe-local plugin files, relative to the recipe
@@ -66,8 +67,11 @@ RUN_KEYS = {
                                    "1.6e7 element-steps/s)", default=1e12, lo=0.0, lo_open=True),
 }
 # precision: storage of the element and pair state (arithmetic inside the kernel is float64)
+# quiet_steps: skip the element-stress and breaking passes where no law can act (exact up to
+# rounding, mcaframe/kernel/template/config.py QUIET); false runs them on every step
 RUN_FLAGS = {"parallel": ("auto", True, False), "plane": ("strain", "stress"),
-             "precision": ("float64", "float32"), "preset": ("default", "fast", "accurate")}
+             "precision": ("float64", "float32"), "preset": ("default", "fast", "accurate"),
+             "quiet_steps": (True, False)}
 # run.preset: named points of the speed/accuracy trade, numerical knobs only (the element size,
 # the velocity and the damping change the model, see docs/wear.md, and are never set by a
 # preset).  A preset fills the [run] keys the recipe does not give; a key the recipe gives wins.
@@ -151,7 +155,7 @@ class Recipe:
                             value=tab[unknown[0]], allowed=", ".join(list(RUN_KEYS) + list(RUN_FLAGS)))
         out = {name: self.quantity("run", p) for name, p in RUN_KEYS.items()}
         defaults = {"parallel": "auto", "plane": "strain", "precision": "float64",
-                    "preset": "default"}
+                    "preset": "default", "quiet_steps": True}
         for name, allowed in RUN_FLAGS.items():
             v = tab.get(name, defaults[name])
             # (type check: 1 == True in Python, and TOML spells booleans true / false)

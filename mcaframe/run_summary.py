@@ -78,6 +78,8 @@ def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, 
                       "threads": numba.get_num_threads() if opts["parallel"] else 1,
                       "parallel_reason": opts.get("parallel_reason"),
                       "compile_time_s": t_c,
+                      # steps that skipped the law passes (no law could act; run.quiet_steps)
+                      "quiet_steps": integ.quiet_step_count,
                       "resumed_from": str(resume) if resume else None,
                       "run_id": folder.run_id,
                       "exit_code": STATUS_EXIT.get(status, 1)}

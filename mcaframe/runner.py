@@ -135,7 +135,8 @@ def _build(recipe: Recipe, threads_of: dict | None = None):
         numba.set_num_threads(choice.threads)
     iopts = dict(dt=opts["dt"], dt_factor=opts["dt_factor"], damping=opts["damping"],
                  drag=opts["drag"], mean_stress_iterations=int(opts["mean_stress_iterations"]),
-                 parallel=choice.parallel, source=recipe.source)
+                 parallel=choice.parallel, source=recipe.source,
+                 quiet_steps=bool(opts["quiet_steps"]))
     iopts.update(scene.integrator_options())
     integ = Integrator(system, model, **iopts)
     if choice.parallel and asked == "auto" and threads.resumed(threads_of) is None:
@@ -151,7 +152,7 @@ def _earns_its_compile(choice, scene, integ, model):
     """threads.earns_its_compile for this run: its element-steps, and whether the parallel and
     serial kernels of its laws are in the disk cache."""
     from .progress import _expected_compile_s, kernel_is_compiled
-    serial = model.kernel(parallel=False, uniform=integ.uniform)
+    serial = model.kernel(parallel=False, **integ.kernel_options)
     work = float(integ.sys.n) * float(scene.total_steps(integ))
     return threads.earns_its_compile(choice, work, kernel_is_compiled(integ.kernel),
                                      _expected_compile_s("parallel"), _expected_compile_s("serial"),

@@ -57,8 +57,9 @@ from . import hooke as _hooke
 from . import return_map as _return_map
 from . import template as _template
 from .control import (  # noqa: F401  (re-exported: the control vector layout)
-    BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
-    C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, N_CTRL, UNBONDED,
+    BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_EQH, C_LX, C_LY, C_NCH, C_NITER, C_NQUIET, C_PMOD, C_QKG,
+    C_QKP, C_QKZ, C_QUIET, C_RAMP, C_SKIN2, C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, N_CTRL,
+    UNBONDED,
 )
 
 # a read-only package and no writable cache folder: Numba functions declared with cache=True
@@ -92,7 +93,8 @@ _ROLES = (
 
 def compose(plasticity=None, fracture=None, adhesion=None, friction=None, elasticity=None,
             mean_stress: bool = True, parallel: bool = False, adhesion_secant: bool = False,
-            uniform: bool = False, state_rows: tuple = ()):
+            uniform: bool = False, state_rows: tuple = (), quiet: bool = False,
+            quiet_rows: bool = False):
     """Return the specialised ``run_steps`` kernel for these law functions.
 
     Each argument is a dict of jitted functions from a :class:`~mcaframe.laws.Law` (or ``None``
@@ -119,15 +121,22 @@ def compose(plasticity=None, fracture=None, adhesion=None, friction=None, elasti
 
     ``uniform``: every element has material 0 and the radius of element 0 (a scene cut from one
     lattice); the kernel then uses the pair coefficients as constants.
+
+    ``quiet``: every plasticity and fracture law given says below which stress it cannot act
+    (``Law.quiet_below``); the kernel then skips passes 5 and 6 on the steps of an all-bonded
+    block where a bound on the stresses stays below that level (``QUIET`` in the template);
+    ``quiet_rows``: on those steps, while no element has yielded, the all-bonded rows of the
+    elastic kernel (``QFAST``; they add about a fifth to the compile time).
     """
     fams = {"elasticity": elasticity, "plasticity": plasticity, "fracture": fracture,
             "adhesion": adhesion, "friction": friction}
     rows = tuple(tuple(r) for r in state_rows)
     key = tuple(tuple(sorted((k, id(v)) for k, v in (f or {}).items())) for f in fams.values())
-    key += (bool(mean_stress), bool(parallel), bool(adhesion_secant), bool(uniform), rows)
+    quiet = (bool(quiet), bool(quiet and quiet_rows))
+    key += (bool(mean_stress), bool(parallel), bool(adhesion_secant), bool(uniform), rows, quiet)
     if key not in _CACHE:
         _CACHE[key] = _build(fams, bool(mean_stress), bool(parallel), bool(adhesion_secant),
-                             bool(uniform), rows)
+                             bool(uniform), rows, quiet)
     return _CACHE[key]
 
 
@@ -166,7 +175,7 @@ _STATE_SLOTS = (("plasticity", "element", "PL_E0", "PL_E1"),
 
 
 def _config(fams, many, parallel, secant, uniform, imports: dict | None, cache: bool,
-            rows=()) -> str:
+            rows=(), quiet=(False, False)) -> str:
     """The configuration block: flags, and the law functions (imported, or taken from the
     namespace entry ``_LAWS`` for the in-memory fallback)."""
     on = {f: fams[f] is not None for f in fams}
@@ -175,7 +184,9 @@ def _config(fams, many, parallel, secant, uniform, imports: dict | None, cache: 
              f"PLAST = {on['plasticity']}", f"FRAC = {on['fracture']}",
              f"ADH = {on['adhesion']}", f"FRIC = {on['friction']}", f"SECANT = {secant}",
              f"MANY = {many}", f"FRIC_ST = {fric_state}", f"UNIFORM = {uniform}",
-             f"PARALLEL = {parallel}", f"CACHE = {cache}"] + _state_lines(rows)
+             f"PARALLEL = {parallel}", f"CACHE = {cache}", f"QUIET_LAWS = {quiet[0]}",
+             f"QUIET_ROWS = {quiet[1]}"]
+    lines += _state_lines(rows)
     for fam, role, fname in _ROLES:
         if not _has(fams, fam, fname):
             continue
@@ -233,14 +244,14 @@ def cache_dir() -> Path:
     return Path(base) / "kernels"
 
 
-def _build(fams, many, parallel, secant, uniform, rows=()):
+def _build(fams, many, parallel, secant, uniform, rows=(), quiet=(False, False)):
     template = _template.source()
     fns = {role: fams[fam][fname] for fam, role, fname in _ROLES if _has(fams, fam, fname)}
     imports = {role: _importable(fn) for role, fn in fns.items()}
     use_disk = os.environ.get("MCAFRAME_KERNEL_CACHE", "1") != "0" and all(imports.values())
     if use_disk:
         source = _specialise(template, _config(fams, many, parallel, secant, uniform, imports, True,
-                                               rows))
+                                               rows, quiet))
         h = hashlib.sha256(source.encode())
         h.update(Path(_layout.__file__).read_bytes())
         h.update(Path(_control.__file__).read_bytes())
@@ -258,7 +269,7 @@ def _build(fams, many, parallel, secant, uniform, rows=()):
     # in memory: the same template, the law functions handed over as the module global _LAWS,
     # imported from a private temporary folder (nothing is cached)
     source = _specialise(template, _config(fams, many, parallel, secant, uniform, None, False,
-                                           rows))
+                                           rows, quiet))
     global _N_MEM
     _N_MEM += 1
     folder = Path(tempfile.mkdtemp(prefix="mcaframe-kernel-"))

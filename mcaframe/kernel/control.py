@@ -12,10 +12,15 @@ FIXED, DRIVEN = 1, 2        # element groups whose reactions are summed
 # 2/sqrt(3): the kernel and the integrator's stiffness check use it.
 FACE = 2.0 / math.sqrt(3.0)
 
-# control vector (runtime scalars)
+# control vector (runtime scalars).  The quiet-step slots (QUIET in the step template): the
+# level C_QUIET below which no law acts (0: no quiet steps in this call), the geometry factors
+# of the stress bound (C_QKG: max over elements of R_i / V_i * sum of its face areas; C_QKP:
+# max |w_p| * neighbour count; C_QKZ: max |w_z|), and C_NQUIET, the kernel's count of the quiet
+# steps it took (an output, summed over calls); C_EQH: 1 while the two halves of every pair
+# carry equal stresses (set by the integrator for a new block, cleared by the kernel)
 (C_LX, C_LY, C_RAMP, C_NITER, C_TVISC, C_SKIN2, C_ADH_INTER, C_DRAG, C_PMOD, C_STOP_BREAK,
- C_NCH, C_ALLB) = range(12)
-N_CTRL = 12
+ C_NCH, C_ALLB, C_QUIET, C_QKG, C_QKP, C_QKZ, C_NQUIET, C_EQH) = range(18)
+N_CTRL = 18
 
 # pairs or elements per block of passes 2, 4 and 7 (6 scratch rows of 4 KiB per chunk: they stay
 # in L1)

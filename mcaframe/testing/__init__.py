@@ -22,7 +22,8 @@ Two tiers:
   adhesion (traction = d potential / d u, work of separation = potential(range)); a reported or
   estimated adhesion stiffness that bounds the traction's slope and is honoured by the time
   step; hardening = d yield_stress / d eps_p; a fracture criterion monotone along a loading
-  path; ``Model.set_param`` changing the law's output in place.
+  path; ``Model.set_param`` changing the law's output in place; a plasticity or fracture
+  law's ``quiet_below`` level refuted on random stress states below it (``quiet.py``).
 * **scene checks** (``scenes=True``, the default) run two- and three-element systems through
   the core (one compile of the step kernel for the law, tens of seconds; cached on disk): zero
   force at rest; i-j swap symmetry of the forces; the work of separation and the peak traction

@@ -21,6 +21,7 @@ DEFAULT_MATERIAL = {"density": 7800.0, "youngs_modulus": 206e9, "poisson_ratio":
 
 CHECKS = ("documented", "validated", "pure", "finite_at_extremes", "zero_at_rest", "symmetric",
           "conservative", "stiffness", "hardening_consistent", "monotone", "set_param",
+          "quiet_level",
           # scene checks (mcaframe.testing.pairs)
           "scene_at_rest", "scene_swap", "scene_path", "scene_set_param", "scene_parallel")
 
@@ -60,6 +61,9 @@ class LawCheckError(AssertionError):
     def __init__(self, report: Report):
         super().__init__(str(report))
         self.report = report
+
+
+from .quiet import quiet_level  # noqa: E402  (the check of Law.quiet_below)
 
 
 # --------------------------------------------------------------------------------------------
@@ -482,6 +486,7 @@ _LAW_CHECKS = (
     ("finite_at_extremes", _finite), ("zero_at_rest", _zero_at_rest),
     ("symmetric", _symmetric), ("conservative", _conservative), ("stiffness", _stiffness),
     ("hardening_consistent", _hardening), ("monotone", _monotone), ("set_param", _set_param),
+    ("quiet_level", quiet_level),
 )
 
 assert all(n in CHECKS for n, _ in _LAW_CHECKS) and set(FAMILIES)

@@ -23,8 +23,9 @@ _llvm.set_option("", "-runtime-memory-check-threshold=256")
 _llvm.set_option("", "-vectorize-memory-check-threshold=256")
 
 from mcaframe.kernel.control import (  # noqa: E402,F401
-    BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_LX, C_LY, C_NCH, C_NITER, C_PMOD, C_RAMP, C_SKIN2,
-    C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, KBLK, UNBONDED,
+    BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_EQH, C_LX, C_LY, C_NCH, C_NITER, C_NQUIET, C_PMOD, C_QKG,
+    C_QKP, C_QKZ, C_QUIET, C_RAMP, C_SKIN2, C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, KBLK,
+    UNBONDED,
 )
 # the defaults of an elasticity law that is not given (the many-body law's Hooke increments,
 # seed eq. 4) and of a plasticity law's return map: the same functions the bundled laws call
@@ -89,7 +90,7 @@ def _noop_limit_state(sig, tau, st, k, p):
 # >>> configuration (kernel.compose replaces this block)
 PLAST = FRAC = ADH = FRIC = FRIC_ST = SECANT = UNIFORM = False
 MANY = True
-PARALLEL = CACHE = False
+PARALLEL = CACHE = QUIET_LAWS = QUIET_ROWS = False
 PL_E0 = PL_E1 = FC_P0 = FC_P1 = 0
 trac_fn = pot_fn = _noop_scalar
 break_fn = _noop_frac
@@ -132,6 +133,31 @@ RTB = PTA if EQUAL_HALVES else PTB
 # whole call because, without a fracture law, no bond breaks, and unbonded pairs appear only at
 # neighbour rebuilds, which happen between calls.
 FASTB = UNIFORM and EQUAL_HALVES and not FRAC
+# Quiet steps.  Pass 5 runs every step only for the laws that read its stresses (above); in a
+# block whose pairs are all bonded, adhesion and friction laws have nothing to act on, and a
+# plasticity or fracture law that says below which stress level Q it cannot act
+# (Law.quiet_below, QUIET_LAWS) is idle on a step where
+#   B = max(S, T, sqrt(3/2) (KG (S + T / sqrt 2) + Z), KP S + KZ Z) < Q,
+# S, T the largest |sigma|, |tau| of the pair halves after pass 4, Z the largest |sigma_zz|:
+# B bounds every element's von Mises and mean stress (the element tensor of seed eq. 3 is a sum
+# of pair terms of Frobenius norm <= w (|sigma| + |tau| / sqrt 2) times R_i / V_i, and the von
+# Mises stress is sqrt(3/2) times the deviator's norm, which is at most the tensor's).  On such
+# a step passes 5 and 6 would change nothing but the outputs of pass 5 (the plastic factor is 1
+# and no bond breaks), so they are skipped and pass 4 writes the forces (the same expression as
+# pass 6): the trajectory is bit-identical.  sigma_zz then follows the mean-stress increment
+# in pass 3 (as without these laws).  The integrator sets ctrl[C_QUIET] = Q for a call whose
+# pairs are all bonded (else 0) and the factors KG, KP, KZ.
+QUIET = QUIET_LAWS and STRESS_EACH_STEP
+# With a plasticity or fracture law, quiet steps may also take the all-bonded rows of FASTB
+# (QFAST): while no element has yielded, the halves of every pair carry equal stresses (force
+# equality, as without plasticity), so passes 3 and 4 can keep one copy, as EQUAL_HALVES does.
+# The runtime flag ctrl[C_EQH] says that the halves are equal; the kernel clears it for good
+# at the first yield, or the first step that runs the general pair loop (whose two halves
+# differ by rounding), and copies the i-halves to the j-halves before pass 5 reads them.  Up to
+# the first yield the trajectory is then bit-identical to the elastic kernel's; the cost is the
+# rows' compile time, paid only by kernels composed for an all-bonded block.
+QFAST = QUIET and QUIET_ROWS and UNIFORM and (PLAST or FRAC)
+FASTP = FASTB or QFAST
 
 
 @nb.njit(inline="always")

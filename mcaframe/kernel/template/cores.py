@@ -129,7 +129,7 @@ def _element_stress(E, EI, PF, PI, MAT, KR, off, adj, pl_p, i, rv0, S0, dt, es):
     sxx *= rv
     syy *= rv
     sxy *= rv
-    if MANY and STRESS_EACH_STEP:
+    if MANY and STRESS_EACH_STEP and not QUIET:
         E[ESZZ, i] += MAT[mi, MZZ] * E[EDSM, i]    # (else added in pass 3)
     szz = E[ESZZ, i]
     sm = MAT[mi, MWP] * ssum + MAT[mi, MWZ] * szz

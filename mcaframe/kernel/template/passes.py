@@ -105,16 +105,17 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                         for k in range(_u(off[i]), _u(off[i + 1])):
                             p, side = _adjacent(adj, k)
                             # (all bonded, see FASTB: every pair touches)
-                            if not (FASTB and allb) and not _touching(PI, p):
+                            if not (FASTP and allb) and not _touching(PI, p):
                                 continue
                             qdr += PF[PDR, p]
-                            if not EQUAL_HALVES:
+                            # (QFAST rows: the halves are equal, one copy is current)
+                            if not (EQUAL_HALVES or (QFAST and allb)):
                                 dsab = PF[PSB, p] - PF[PSA, p]
                                 q += dsab if side == 0 else -dsab
                             nb_ += 1
                     if it > 0:
                         for k in range(_u(off[i]), _u(off[i + 1])):
-                            if not (FASTB and allb):
+                            if not (FASTP and allb):
                                 p, side = _adjacent(adj, k)
                                 if not _touching(PI, p):
                                     continue
@@ -139,7 +140,7 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                         else:
                             dsm = (pre + kd * c0 * A0 * ssrc) / (1.0 + kd * c0 * A0 * nb_)
                     E[dst, i] = dsm
-                    if it == n_iter - 1 and not STRESS_EACH_STEP:
+                    if it == n_iter - 1 and (QUIET or not STRESS_EACH_STEP):
                         # sigma_zz follows the mean-stress increment (plane strain; here when pass 5 does not
                         # run every step)
                         E[ESZZ, i] += MAT[0, MZZ] * dsm
@@ -179,18 +180,21 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                 kd = Ki / D
                 dsm = kd * num / (1.0 + kd * csum)
                 E[dst, i] = dsm
-                if it == n_iter - 1 and not STRESS_EACH_STEP:
+                if it == n_iter - 1 and (QUIET or not STRESS_EACH_STEP):
                     E[ESZZ, i] += MAT[mi, MZZ] * dsm
 
 
 @nb.njit(parallel=PARALLEL, **JIT)
-def pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl, el_p, ad_p, fc_p, PS, dt, nch, allb):
+def pair_update(E, EI, PF, PI, MAT, KT, KR, QM, ctrl, el_p, ad_p, fc_p, PS, dt, nch, allb,
+                qon):
     """Pass 4: the elastic trial of every touching pair (_pair_trial), the contact rules of
     unbonded pairs (touching_rules, open_update), the pair dashpot; without plasticity and
     fracture laws also the pair forces and torques.  All bonded (FASTB and ``allb``): the
     rows of _bonded_rows instead.  Returns the energies (contact, friction, adhesion,
     release, dashpot).  A friction law with pair state (FRIC_ST) gets its update here, once
-    a step for every touching unbonded pair, before the contact rules."""
+    a step for every touching unbonded pair, before the contact rules.  ``qon`` (QUIET, this
+    call all bonded): also the forces, and each chunk's largest |sigma|, |tau| of the halves
+    into ``QM[ch]`` for the quiet-step bound (config.py)."""
     P = PF.shape[1]
     tvisc = ctrl[C_TVISC]
     fs = PS[FC_P0:FC_P1]
@@ -204,9 +208,13 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl, el_p, ad_p, fc_p, PS, dt, nch,
     e_damp = 0.0
     for ch in loop(nch):
         lo, hi = _span(ch, P, nch)
-        if FASTB and allb:
+        if FASTP and allb:
             # per block: the element values into scratch rows (the indirect loads), then
-            # _bonded_rows over contiguous rows
+            # _bonded_rows over contiguous rows (the QFAST rows of a quiet step: also the
+            # largest |sigma|, |tau| of the block for the quiet-step bound; FASTB with QUIET
+            # means no plasticity or fracture law, Q = inf: no bound is needed)
+            smx = 0.0
+            tmx = 0.0
             kt = KT[ch]
             for b0 in range(lo, hi, KBLK):
                 b1, nk = _block(b0, hi)
@@ -227,7 +235,17 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                     # (in pair order, as the general loop adds them)
                     for q in range(nk):
                         e_damp += kt[4, _nonneg(q)]
+                if QFAST:
+                    for q in range(b0, b1):
+                        q = _nonneg(q)
+                        smx = max(smx, abs(PF[PSA, q]))
+                        tmx = max(tmx, abs(PF[PTA, q]))
+            if QUIET:
+                QM[ch, 0] = smx
+                QM[ch, 1] = tmx
             continue
+        smx = 0.0
+        tmx = 0.0
         for p in range(lo, hi):
             p = _nonneg(p)
             st = PI[QSTATE, p]
@@ -255,6 +273,9 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                 e_cont += dc
                 e_fric += df
             _store_halves(PF, p, sa, sb, ta, tb)
+            if QUIET and qon:
+                smx = max(smx, abs(sa), abs(sb))
+                tmx = max(tmx, abs(ta), abs(tb))
             sbar = 0.5 * (sa + sb)
             tbar = 0.5 * (ta + tb)
             if tvisc > 0.0 and (st == BONDED or (st == UNBONDED and PI[QSUB, p] == TOUCHING)):
@@ -264,7 +285,8 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                                    (Gi + Gj) * tvisc * ivd, 0.5 * S)
                 sbar += PF[PVN, p]
                 tbar += PF[PVT, p]
-            if FORCES_IN_4:
+            if FORCES_IN_4 or (QUIET and qon):
+                # (with QUIET, pass 6 writes them again on a step that is not quiet)
                 if st == BONDED or st == UNBONDED:
                     _pair_force(PF, p, S, sbar, tbar, qa, qb)
                 else:
@@ -272,6 +294,9 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                     PF[PFY, p] = 0.0
                     PF[PMA, p] = 0.0
                     PF[PMB, p] = 0.0
+        if QUIET:
+            QM[ch, 0] = smx
+            QM[ch, 1] = tmx
     return e_cont, e_fric, e_adh, e_rel, e_damp
 
 

@@ -31,7 +31,9 @@ per pass (part 5, ``passes.py``):
 7. ``gather_kick``: gather forces per element (CSR, no atomics), second half kick, work; fused
    with it, pass 1 of the next step.  With 2 mean-stress sweeps a step is thus 7 loops (6
    without plasticity and fracture; 5 also without adhesion, pass 5 then running on a call's
-   last step only), plus one drift loop at the start of each call.  Without plasticity the
+   last step only), plus one drift loop at the start of each call.  On a quiet step (QUIET in
+   config.py: an all-bonded block whose stresses stay below the level at which its laws could
+   act) passes 5 and 6 are skipped.  Without plasticity the
    pair halves are kept as one copy (``EQUAL_HALVES``), copied to the j-half rows at the end
    (``copy_halves``); when also every pair is bonded (``FASTB``), passes 3 and 4 skip the
    contact states.  The reactions are summed once per call (``reactions``).
@@ -86,6 +88,33 @@ def reactions(E, EI, acc):
 
 
 @nb.njit(**JIT)
+def _any_yielded(E):
+    """An element yielded in this step's pass 5 (its plastic factor is not 1)."""
+    for i in range(E.shape[1]):
+        if E[EMSC, i] != 1.0:
+            return True
+    return False
+
+
+@nb.njit(**JIT)
+def _quiet_bound(E, QM, ctrl):
+    """The bound B of the quiet-step test (config.py, QUIET) on every element's von Mises and
+    mean stress and every half's |sigma|, |tau|, from this step's pair maxima ``QM`` (pass 4)
+    and sigma_zz (pass 3), with a relative margin of 1e-9 for rounding."""
+    S = 0.0
+    T = 0.0
+    for ch in range(QM.shape[0]):
+        S = max(S, QM[ch, 0])
+        T = max(T, QM[ch, 1])
+    Z = 0.0
+    for i in range(E.shape[1]):
+        Z = max(Z, abs(E[ESZZ, i]))
+    seq = math.sqrt(1.5) * (ctrl[C_QKG] * (S + T * math.sqrt(0.5)) + Z)
+    sm = ctrl[C_QKP] * S + ctrl[C_QKZ] * Z
+    return max(S, T, seq, sm) * (1.0 + 1e-9)
+
+
+@nb.njit(**JIT)
 def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p, fr_p, ad_p,
               fc_p, ES, PS, acc):
     """Advance up to ``nsteps`` steps; return the number done (stops early when an element
@@ -109,6 +138,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
     # in pass 4, which pass 5 books per element
     KT = np.empty((nch, 6, KBLK))
     KR = np.empty((2, P if ADH else 0))
+    # quiet steps (QUIET in config.py): this call is all bonded and the laws' level Q > 0
+    qlev = ctrl[C_QUIET]
+    qon = QUIET and qlev > 0.0
+    # the halves are equal (QFAST: the all-bonded rows may run; see config.py)
+    eqh = QFAST and qon and (ctrl[C_EQH] > 0.5 or not PLAST)
+    QM = np.zeros((nch, 2))
     moved = 0
     for step in range(nsteps):
         # time from the step count, so any chunking of a run gives the same numbers
@@ -117,10 +152,17 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
         if step == 0:
             moved = drift(E, EI, ctrl, dt, _ramp(t + 0.5 * dt, tr), nch)
         kinematics(E, PI, PF, KT, KR, ctrl, nch)
+        # this step on the all-bonded rows (FASTB, or QFAST while the halves are equal)
+        fb = allb or (QFAST and qon and eqh)
         if MANY:
-            mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb)
-        e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KT, KR, ctrl,
-                                                           el_p, ad_p, fc_p, PS, dt, nch, allb)
+            mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, fb)
+        e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KT, KR, QM,
+                                                           ctrl, el_p, ad_p, fc_p, PS, dt, nch,
+                                                           fb, qon)
+        if QFAST and PLAST and eqh and not fb:
+            # the general loop wrote two halves (equal only up to rounding): for good
+            eqh = False
+            ctrl[C_EQH] = 0.0
         acc[ADAMP] += e_damp
         acc[ACONT] += e_cont
         acc[AFRIC] += e_fric
@@ -128,19 +170,34 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
         acc[AREL] += e_rel
         # (the step is known to be the call's last here unless a bond breaks in pass 6, which
         # needs a fracture law, and then pass 5 runs every step)
-        if STRESS_EACH_STEP or step == nsteps - 1 or moved > 0:
+        quiet = False
+        if QUIET and qon:
+            quiet = _quiet_bound(E, QM, ctrl) < qlev
+            if quiet:
+                ctrl[C_NQUIET] += 1.0
+        if (STRESS_EACH_STEP and not quiet) or step == nsteps - 1 or moved > 0:
+            if QFAST and fb:
+                # the rows kept the i-halves only
+                copy_halves(PF, nch)
             e_plas, e_relx = element_stress(E, EI, PF, PI, MAT, KR, off, adj, ctrl, pl_p, ES,
                                             dt, nch)
             acc[APLAS] += e_plas
             acc[AREL] += e_relx
+            if QFAST and PLAST and fb and _any_yielded(E):
+                # pass 6 scales one half alone: the halves differ from now on
+                eqh = False
+                ctrl[C_EQH] = 0.0
         nbroken = 0
-        if not FORCES_IN_4:
+        if not FORCES_IN_4 and not quiet:
             nbroken, e_frac, e_cont, e_fric = scale_break(E, EI, PF, PI, MAT, ctrl, fr_p, ad_p,
                                                           fc_p, PS, dt, nch)
             acc[ABROKEN] += nbroken
             acc[AFRAC] += e_frac
             acc[ACONT] += e_cont
             acc[AFRIC] += e_fric
+            if nbroken > 0:
+                # unbonded pairs now: no more quiet steps in this call
+                qon = False
         # the last step of this call: no drift of the next step
         last = step == nsteps - 1 or moved > 0 or (nbroken > 0 and ctrl[C_STOP_BREAK] > 0.5)
         # the next step's half-step time, computed as that step computes it (chunking-exact)

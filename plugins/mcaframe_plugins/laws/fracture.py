@@ -30,6 +30,8 @@ VON_MISES = Law(
     params=(Parameter("tensile_strength", "Pa", "sigma_b", lo=0.0, lo_open=True,
                       material_key="tensile_strength"),),
     functions={"breaks": von_mises_breaks},
+    # 0.5 (seq_i + seq_j) < Q = sigma_b: no break
+    quiet_below=lambda p: float(p[0]),
 )
 
 
@@ -58,6 +60,8 @@ PAIR_VON_MISES = Law(
     params=(Parameter("tensile_strength", "Pa", "sigma_b", lo=0.0, lo_open=True,
                       material_key="tensile_strength"),),
     functions={"breaks": pair_von_mises_breaks},
+    # |s|, |t|, |sm| < Q: |s - sm| < 2 Q, so each half's intensity < sqrt(3 (4 + 1)) Q = sigma_b
+    quiet_below=lambda p: float(p[0]) / math.sqrt(15.0),
 )
 
 
@@ -81,6 +85,8 @@ DRUCKER_PRAGER = Law(
         Parameter("strength_ratio", "1", "alpha = sigma_c / sigma_t", default=3.0, lo=1.0),
     ),
     functions={"breaks": dp_breaks},
+    # seq, |sm| < Q: 0.5 (a + 1) seq + 1.5 (a - 1) sm < (2 a - 1) Q = a sigma_t (a >= 1)
+    quiet_below=lambda p: float(p[1]) * float(p[0]) / (2.0 * float(p[1]) - 1.0),
 )
 
 
@@ -118,6 +124,9 @@ ENERGY = Law(
                   material_key="poisson_ratio"),
     ),
     functions={"breaks": energy_breaks},
+    # |s|, |t| < Q: 0.5 (na^2 + ta^2 + nb^2 + tb^2) < 2 Q^2 = the threshold 2 sqrt(3) G G_c / d
+    quiet_below=lambda p: math.sqrt(math.sqrt(3.0) * float(p[2]) / (2.0 * (1.0 + float(p[3])))
+                                    * float(p[0]) / float(p[1])),
 )
 
 

@@ -18,6 +18,8 @@ with zero dilatancy, Abaqus' linear Drucker-Prager with psi = 0; Drucker and Pra
 Math. 10 (1952) 157).  In uniaxial stress it yields at ``sigma_y / (1 + alpha/3)`` in tension
 and ``sigma_y / (1 - alpha/3)`` in compression.
 """
+import math
+
 import numba as nb
 
 from mcaframe.hookspecs import hookimpl
@@ -59,6 +61,8 @@ WILKINS = Law(
     functions={"yield_stress": linear_yield, "hardening": linear_slope,
                "return_map": linear_return},
     state=(EPS_P,),
+    # K_e >= 0: sigma_y(eps_p) >= sigma_y0, and the return yields only for seq > sigma_y
+    quiet_below=lambda p: float(p[0]),
 )
 
 
@@ -91,6 +95,8 @@ POWER_LAW = Law(
     functions={"yield_stress": power_yield, "hardening": power_slope,
                "return_map": power_return},
     state=(EPS_P,),
+    # n >= 0, eps_0 > 0: (1 + eps_p / eps_0)^n >= 1, so sigma_y(eps_p) >= sigma_y0
+    quiet_below=lambda p: float(p[0]),
 )
 
 
@@ -131,6 +137,9 @@ DRUCKER_PRAGER = Law(
     functions={"yield_stress": linear_yield, "hardening": linear_slope,
                "return_map": dp_return, "yield_at": dp_yield_at},
     state=(EPS_P,),
+    # |seq|, |sm| < Q = sigma_y0 / (1 + alpha): the yield stress sigma_y0 + K_e eps_p - alpha sm
+    # > sigma_y0 - alpha Q = Q > seq, and the apex (alpha sm >= sigma_y0) is out of reach
+    quiet_below=lambda p: float(p[0]) / (1.0 + float(p[2])),
 )
 
 
