@@ -116,10 +116,9 @@ class Integrator:
         ctrl[C_DRAG] = drag
         ctrl[C_PMOD] = max(m.p_wave_modulus(system.plane) for m in mat)
         ctrl[C_STOP_BREAK] = 1.0 if stop_on_break else 0.0
-        # the two halves of every pair carry equal stresses (QFAST in the step template)
-        ctrl[C_EQH] = 1.0 if (np.array_equal(system.PF[L.PSA], system.PF[L.PSB])
-                              and np.array_equal(system.PF[L.PTA], system.PF[L.PTB])) else 0.0
         self.ctrl = ctrl
+        # the two halves of every pair carry equal stresses (QFAST in the step template)
+        ctrl[C_EQH] = 1.0 if self._halves_equal() else 0.0
         self.acc = np.zeros(len(L.ACC_FIELDS))
         self.on_break: Callable[["Integrator"], None] | None = None
         self.ke_presc0 = self._ke(prescribed=True)
@@ -179,6 +178,10 @@ class Integrator:
         # mcaframe/kernel/template/config.py; the pairs change only at rebuilds, between calls, or when a bond breaks,
         # which needs a fracture law, and with one those loops are not compiled)
         self.ctrl[C_ALLB] = 1.0 if bool((self.sys.PI[L.QSTATE] == 1).all()) else 0.0
+
+    def _halves_equal(self) -> bool:
+        PF = self.sys.PF
+        return bool(np.array_equal(PF[L.PSA], PF[L.PSB]) and np.array_equal(PF[L.PTA], PF[L.PTB]))
 
     def _set_quiet(self) -> None:
         """The quiet-step slots of ``ctrl`` for the coming call: the laws' level Q when every
@@ -315,6 +318,10 @@ class Integrator:
         self.acc[:] = acc
         n = min(len(saved), N_CTRL)     # (checkpoints from before C_NCH have one entry less)
         self.ctrl[:n] = saved[:n]
+        # the equal-halves flag (QFAST) as the run left it, and never where the stored halves
+        # differ (a checkpoint from before the flag, or a crafted one)
+        eq = self._halves_equal()
+        self.ctrl[C_EQH] = 1.0 if eq and (n <= C_EQH or saved[C_EQH] > 0.5) else 0.0
         self.model.params.update(params)
         self.dt = dt
         self.step = step

@@ -24,7 +24,7 @@ import pytest
 
 from mcaframe import api
 from mcaframe import layout as L
-from mcaframe.kernel import C_QKG, C_QKP, C_QKZ, C_QUIET
+from mcaframe.kernel import C_EQH, C_QKG, C_QKP, C_QKZ, C_QUIET
 from mcaframe.laws import LawError
 from mcaframe.testing import check_law
 from mcaframe_plugins.laws import fracture as F
@@ -131,6 +131,35 @@ def test_laws_on_but_idle_step_as_the_elastic_kernel(make_block, make_integrator
         assert np.array_equal(getattr(a.sys, f), getattr(b.sys, f)), f
 
 
+def test_halves_written_apart_never_take_the_rows_again(make_block, make_integrator):
+    """A call without quiet steps (here switched off; in a run, a call with an unbonded pair)
+    writes the two halves apart: the equal-halves flag is cleared for good, and the run goes
+    on exactly as one without quiet steps."""
+    laws = {"plasticity": {"law": "wilkins", "yield_stress": HUGE, "hardening_modulus": 0.0}}
+    runs = []
+    for first in (False, True):
+        sysm = make_block(12, 10)
+        _excite(sysm)
+        it = make_integrator(sysm, laws, damping=0.1)
+        it.quiet_steps = first
+        it.advance(20)
+        assert (it.ctrl[C_EQH] == 1.0) == first
+        it.quiet_steps = True
+        it.advance(40)
+        runs.append(it)
+    off_then_on, on = runs
+    assert off_then_on.ctrl[C_EQH] == 0.0 and off_then_on.quiet_step_count == 40
+    sysm = make_block(12, 10)
+    _excite(sysm)
+    off = make_integrator(sysm, laws, damping=0.1)
+    off.quiet_steps = False
+    off.advance(60)
+    for f in ("E", "PF"):
+        assert np.array_equal(getattr(off_then_on.sys, f), getattr(off.sys, f)), f
+    # (and the run that kept its rows differs from it by rounding only)
+    assert np.allclose(on.sys.E[L.EX], off.sys.E[L.EX], rtol=0, atol=1e-15)
+
+
 def _tension(quiet, strain):
     sim = api.load("recipes/uniaxial_tension.toml",
                    overrides={"run.quiet_steps": quiet, "scene.strain": strain,
@@ -151,3 +180,29 @@ def test_tension_through_yield_and_fracture_with_and_without_quiet_steps():
     ep_on, ep_off = on.integrator.sys.E[L.EEPS], off.integrator.sys.E[L.EEPS]
     assert np.allclose(ep_on, ep_off, rtol=1e-6, atol=1e-12 * ep_off.max())
     assert r_on["status"] == r_off["status"]
+
+
+@pytest.mark.slow
+def test_quiet_steps_parallel_equals_serial(make_block, make_integrator):
+    """The quiet-step decision and the equal-halves copy on 2 threads: the serial state, bit
+    for bit, with steps before and after the first yield."""
+    import numba
+    laws = {"plasticity": {"law": "wilkins", "yield_stress": "100 MPa",
+                           "hardening_modulus": "1200 MPa"},
+            "fracture": {"law": "von_mises", "tensile_strength": HUGE}}
+    runs = []
+    for par in (False, True):
+        sysm = make_block(20, 16)
+        _excite(sysm, amp=4.0)
+        it = make_integrator(sysm, laws, damping=0.1, parallel=par)
+        if par:
+            numba.set_num_threads(2)
+        for _ in range(8):
+            it.advance(25)
+        runs.append(it)
+    ser, par = runs
+    assert 0 < ser.quiet_step_count < ser.step
+    assert ser.ctrl[C_EQH] == 0.0 and ser.sys.E[L.EEPS].max() > 0.0
+    assert par.quiet_step_count == ser.quiet_step_count
+    for f in ("E", "PF"):
+        assert np.array_equal(getattr(ser.sys, f), getattr(par.sys, f)), f

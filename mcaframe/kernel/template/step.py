@@ -159,8 +159,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
         e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KT, KR, QM,
                                                            ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                                                            fb, qon)
-        if QFAST and PLAST and eqh and not fb:
-            # the general loop wrote two halves (equal only up to rounding): for good
+        if QFAST and PLAST and not fb:
+            # the general loop wrote two halves (equal only up to rounding, and a yield in
+            # this call may scale one alone): for good, in later calls too
             eqh = False
             ctrl[C_EQH] = 0.0
         acc[ADAMP] += e_damp
