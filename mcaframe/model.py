@@ -49,14 +49,19 @@ class Model:
         (every plasticity and fracture law gives ``quiet_below``), ``quiet_rows``: and the
         all-bonded rows on them (see :func:`mcaframe.kernel.compose`)."""
         adh = self.laws.get("adhesion")
+        # (normalised, so that no two keys name the same kernel: quiet steps skip the passes of
+        # plasticity, fracture and adhesion laws, and the rows need one of the first two and one
+        # material and element size)
+        lawful = [self.laws.get(f) is not None for f in ("plasticity", "fracture", "adhesion")]
+        quiet = bool(quiet and any(lawful) and self.quiet_level() is not None)
+        quiet_rows = bool(quiet and quiet_rows and uniform and any(lawful[:2]))
         return _kernel.compose(self.functions("plasticity"), self.functions("fracture"),
                                self.functions("adhesion"), self.functions("friction"),
                                elasticity=self.functions("elasticity"),
                                mean_stress=self.mean_stress, parallel=parallel,
                                adhesion_secant=bool(adh is not None and adh.options.get("secant")),
                                uniform=uniform, state_rows=self.state_layout()[2],
-                               quiet=quiet and self.quiet_level() is not None,
-                               quiet_rows=quiet_rows)
+                               quiet=quiet, quiet_rows=quiet_rows)
 
     def quiet_level(self) -> float | None:
         """The stress level [Pa] below which none of the scene's plasticity and fracture laws

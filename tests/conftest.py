@@ -153,6 +153,10 @@ def _make_periodic_box(ncols, nrows, *, d=D, plane="strain", **mat) -> System:
 
 def _make_integrator(system, laws=None, material=None, **kw) -> Integrator:
     kw.setdefault("parallel", False)
+    # without quiet steps unless a test asks (tests/test_quiet_steps.py): these tests check
+    # other physics, and one kernel variant per law combination keeps the suite's compile time
+    # down; the recipe-driven tests run with them, as `mcaframe run` does
+    kw.setdefault("quiet_steps", False)
     model = build_model(laws or {}, material or {})
     return Integrator(system, model, **kw)
 

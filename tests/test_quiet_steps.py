@@ -93,7 +93,7 @@ def test_bound_factors_and_bound_on_the_kernels_stresses(make_block, make_integr
     sysm = make_block(14, 12)
     _excite(sysm, amp=2.0)
     laws = {"plasticity": {"law": "wilkins", "yield_stress": HUGE, "hardening_modulus": 0.0}}
-    it = make_integrator(sysm, laws, damping=0.1)
+    it = make_integrator(sysm, laws, damping=0.1, quiet_steps=True)
     it._set_all_bonded()
     it._set_quiet()
     c = it.ctrl
@@ -122,7 +122,7 @@ def test_laws_on_but_idle_step_as_the_elastic_kernel(make_block, make_integrator
     for name, laws in (("elastic", {}), ("all_on", ALL_ON)):
         sysm = make_block(16, 14)
         _excite(sysm)
-        it = make_integrator(sysm, laws, damping=0.1)
+        it = make_integrator(sysm, laws, damping=0.1, quiet_steps=True)
         it.advance(150)
         runs[name] = it
     a, b = runs["all_on"], runs["elastic"]
@@ -140,7 +140,7 @@ def test_halves_written_apart_never_take_the_rows_again(make_block, make_integra
     for first in (False, True):
         sysm = make_block(12, 10)
         _excite(sysm)
-        it = make_integrator(sysm, laws, damping=0.1)
+        it = make_integrator(sysm, laws, damping=0.1, quiet_steps=True)
         it.quiet_steps = first
         it.advance(20)
         assert (it.ctrl[C_EQH] == 1.0) == first
@@ -151,7 +151,7 @@ def test_halves_written_apart_never_take_the_rows_again(make_block, make_integra
     assert off_then_on.ctrl[C_EQH] == 0.0 and off_then_on.quiet_step_count == 40
     sysm = make_block(12, 10)
     _excite(sysm)
-    off = make_integrator(sysm, laws, damping=0.1)
+    off = make_integrator(sysm, laws, damping=0.1, quiet_steps=True)
     off.quiet_steps = False
     off.advance(60)
     for f in ("E", "PF"):
@@ -194,7 +194,7 @@ def test_quiet_steps_parallel_equals_serial(make_block, make_integrator):
     for par in (False, True):
         sysm = make_block(20, 16)
         _excite(sysm, amp=4.0)
-        it = make_integrator(sysm, laws, damping=0.1, parallel=par)
+        it = make_integrator(sysm, laws, damping=0.1, parallel=par, quiet_steps=True)
         if par:
             numba.set_num_threads(2)
         for _ in range(8):

@@ -92,8 +92,11 @@ def _dt(c: _Ctx, system: System, model: Model) -> float | None:
 def _integrator(c: _Ctx, s: System, model: Model, parallel: bool = False) -> Integrator:
     # the general (per-material) path of the kernel: the checks test the law through the core,
     # and this kernel compiles about a quarter faster than the constant-coefficient one (the
-    # plugin author's edit loop); the core's own suite checks that the two paths agree
-    return Integrator(s, model, dt=_dt(c, s, model), parallel=parallel, uniform=False)
+    # plugin author's edit loop); the core's own suite checks that the two paths agree.  No
+    # quiet steps either (one variant less to compile): the check quiet_level tests the law's
+    # quiet_below itself, and tests/test_quiet_steps.py the kernel's use of it
+    return Integrator(s, model, dt=_dt(c, s, model), parallel=parallel, uniform=False,
+                      quiet_steps=False)
 
 
 def stiffness_limit_honoured(c: _Ctx, k: float) -> str:
