@@ -158,8 +158,10 @@ def compare(a: Path, b: Path, cases, rounds: int, target_s: float, cache_root: P
     return out
 
 
-def check_identity(a: Path, b: Path, recipe: str, sets: list[str], cache_root: Path) -> dict:
-    """Run ``recipe`` in both trees and compare the final checkpoints array by array."""
+def check_identity(a: Path, b: Path, recipe: str, sets: list[str], cache_root: Path,
+                   sets_b: list[str] = ()) -> dict:
+    """Run ``recipe`` in both trees and compare the final checkpoints array by array
+    (``sets_b``: overrides for tree B only, e.g. a key tree A does not know)."""
     import h5py
     import numpy as np
     res = {}
@@ -171,7 +173,7 @@ def check_identity(a: Path, b: Path, recipe: str, sets: list[str], cache_root: P
                    "sys.exit(main(sys.argv[1:]))", "run", str(tree / recipe), "--out", str(out),
                    "--no-progress", "--quiet", "--set", 'outputs.checkpoint="ck.h5"',
                    "--set", "outputs.plots=false"]
-            for s in sets:
+            for s in list(sets) + (list(sets_b) if tag == "b" else []):
                 cmd += ["--set", s]
             t0 = time.perf_counter()
             r = subprocess.run(cmd, env=_env(tree, cache_root), cwd=str(tree),
@@ -218,6 +220,8 @@ def main(argv=None):
     ap.add_argument("--cache-root", type=Path, default=Path(tempfile.gettempdir()) / "mcaframe-ab")
     ap.add_argument("--check-identity", metavar="RECIPE", help="compare final checkpoints")
     ap.add_argument("--set", action="append", default=[], help="override for --check-identity")
+    ap.add_argument("--set-b", action="append", default=[],
+                    help="override for --check-identity, tree B only")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--tree", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -227,7 +231,8 @@ def main(argv=None):
         ap.error("--a is required")
     a, b = args.a.resolve(), args.b.resolve()
     if args.check_identity:
-        print(json.dumps(check_identity(a, b, args.check_identity, args.set, args.cache_root),
+        print(json.dumps(check_identity(a, b, args.check_identity, args.set, args.cache_root,
+                                         args.set_b),
                          indent=1))
         return 0
     print(f"A = {a}\nB = {b}\n{time.strftime('%Y-%m-%d %H:%M')}, load average "
