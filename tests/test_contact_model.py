@@ -64,8 +64,8 @@ def params(mu=MU, sig0=SIG0, delta=DELTA):
 
 class Pair:
     """Two elements one diameter apart along x, bonded, at rest and unstressed (and a third,
-    far away and without pairs: neighbours.find_pairs finds no pair in a scene that fits in
-    one cell of its grid)."""
+    far away and without pairs: the cell-list search that came before the k-d tree found no
+    pair in a scene that fitted in one cell of its grid)."""
 
     def __init__(self):
         self.sys = System(scene_from_points([(0.0, 0.0), (D, 0.0), (10 * D, 10 * D)]),

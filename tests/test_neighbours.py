@@ -1,8 +1,8 @@
-"""The cell-list pair search against brute force, on grids of every small size.
+"""The pair search against brute force, in boxes from under one cut-off to several wide.
 
-A cell grid under three cells wide visits some neighbour cells through more than one offset; the
-search must visit each once, and never count a cell outside a non-periodic grid as a visit (that
-dropped the pair of two elements one diameter apart: the grid was 1 x 2 cells).
+Written for the cell-list search, whose grids under three cells wide visited some neighbour
+cells through more than one offset (and once dropped the pair of two elements one diameter
+apart: the grid was 1 x 2 cells); the k-d tree that replaced it must pass the same cases.
 """
 from __future__ import annotations
 

@@ -3,8 +3,9 @@ core with the law under test (one serial kernel per combination of laws; the par
 for ``parallel=True``).
 
 Every system has, besides the elements under test, one free spectator element far away (it
-never interacts): it keeps the neighbour search's cell grid at least three cells wide, the case
-that :func:`mcaframe.neighbours.find_pairs` handles (on a one-cell grid it drops pairs).
+never interacts).  It kept the cell grid of the neighbour search that came before the k-d tree
+of :func:`mcaframe.neighbours.find_pairs` at least three cells wide, and stays so that the
+scenes, and their results, are the ones the kit has always run.
 
 Elements: d = 25 um, thickness d, the [material] of the check (rail steel by default); element
 0 at the origin, element 1 at (d, 0).  "Fixed" and "driven" elements have all three velocity
