@@ -29,6 +29,13 @@ def find_pairs(x, y, rc, Lx, Ly):
     half of the main job's cold start, for a search that runs only at neighbour rebuilds."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y) & (np.abs(x) < 1e150) & (np.abs(y) < 1e150)
+    if not ok.all():
+        # a diverged run: the elements that left the numbers pair with nothing (the tree
+        # refuses them), and the integrator reports the state as non-finite after its call
+        keep = np.flatnonzero(ok)
+        pi, pj, r = find_pairs(x[keep], y[keep], rc, Lx, Ly)
+        return keep[pi].astype(np.int32), keep[pj].astype(np.int32), r
     n = x.shape[0]
     if n < 2:
         e = np.zeros(0, np.int32)

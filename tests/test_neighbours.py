@@ -50,3 +50,18 @@ def test_every_pair_within_the_cutoff_once(seed, Lx, Ly):
     got = list(zip(pi.tolist(), pj.tolist()))
     assert len(got) == len(set(got))
     assert set(got) == _brute(x, y, 1.0, Lx, Ly)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 1e300])
+def test_a_diverged_element_pairs_with_nothing(bad):
+    """A diverged run's positions (NaN, inf, absurd) must not stop the search: those elements
+    pair with nothing, the rest as brute force (the integrator then reports the state)."""
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(0, 3, 30), rng.uniform(0, 3, 30)
+    x[[4, 17]] = bad
+    pi, pj, r = find_pairs(x, y, 1.0, 0.0, 0.0)
+    got = set(zip(pi.tolist(), pj.tolist()))
+    assert not any(4 in p or 17 in p for p in got)
+    ok = [i for i in range(30) if i not in (4, 17)]
+    ref = {(ok[a], ok[b]) for a, b in _brute(x[ok], y[ok], 1.0, 0.0, 0.0)}
+    assert got == ref
