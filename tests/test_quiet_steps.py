@@ -162,8 +162,10 @@ def test_halves_written_apart_never_take_the_rows_again(make_block, make_integra
 
 def _tension(quiet, strain):
     sim = api.load("recipes/uniaxial_tension.toml",
-                   overrides={"run.quiet_steps": quiet, "scene.strain": strain,
-                              "run.parallel": False})
+                   overrides={"scene.strain": strain, "run.parallel": False})
+    # (off at run time, in the same kernel: what run.quiet_steps = false does, without a
+    # second compile of the tension kernel; test_cli covers the recipe key)
+    sim.integrator.quiet_steps = quiet
     sim.run()
     return sim
 
@@ -206,3 +208,15 @@ def test_quiet_steps_parallel_equals_serial(make_block, make_integrator):
     assert par.quiet_step_count == ser.quiet_step_count
     for f in ("E", "PF"):
         assert np.array_equal(getattr(ser.sys, f), getattr(par.sys, f)), f
+
+
+def test_recipe_key_quiet_steps():
+    """``run.quiet_steps``: true (the default) or false; anything else is one clear error."""
+    from mcaframe.errors import UserError
+    from mcaframe.recipe import load_recipe
+    from mcaframe.runner import build
+    recipe = "recipes/uniaxial_tension.toml"
+    assert build(load_recipe(recipe))[1].quiet_steps is True
+    assert build(load_recipe(recipe, ["run.quiet_steps=false"]))[1].quiet_steps is False
+    with pytest.raises(UserError, match="run.quiet_steps"):
+        load_recipe(recipe, ["run.quiet_steps=\"yes\""]).run_options()
