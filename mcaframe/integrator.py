@@ -195,16 +195,21 @@ class Integrator:
         s = self.sys
         if q is None or not q > 0.0 or s.E.shape[1] == 0:
             return
-        E, EI, PF, PI, MAT = s.E, s.EI, s.PF, s.PI, s.MAT
-        n = E.shape[1]
-        mi = EI[L.IMAT]
-        i, j = PI[L.QI], PI[L.QJ]
-        area = np.bincount(i, PF[L.PAREA], n) + np.bincount(j, PF[L.PAREA], n)
-        deg = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
-        rv = E[L.ERAD] * MAT[mi, L.MRHO] / E[L.EMASS]     # R_i / V_i, as pass 5
-        c[C_QKG] = float(np.max(rv * area))
-        c[C_QKP] = float(np.max(np.abs(MAT[mi, L.MWP]) * deg))
-        c[C_QKZ] = float(np.max(np.abs(MAT[mi, L.MWZ])))
+        if getattr(self, "_quiet_topology", None) != s.topology:
+            # the factors follow the pair list (and the elements' sizes and materials, fixed in
+            # a run): once per neighbour rebuild, not per call (2 ms at 40k elements)
+            E, EI, PF, PI, MAT = s.E, s.EI, s.PF, s.PI, s.MAT
+            n = E.shape[1]
+            mi = EI[L.IMAT]
+            i, j = PI[L.QI], PI[L.QJ]
+            area = np.bincount(i, PF[L.PAREA], n) + np.bincount(j, PF[L.PAREA], n)
+            deg = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+            rv = E[L.ERAD] * MAT[mi, L.MRHO] / E[L.EMASS]     # R_i / V_i, as pass 5
+            self._quiet_factors = (float(np.max(rv * area)),
+                                   float(np.max(np.abs(MAT[mi, L.MWP]) * deg)),
+                                   float(np.max(np.abs(MAT[mi, L.MWZ]))))
+            self._quiet_topology = s.topology
+        c[C_QKG], c[C_QKP], c[C_QKZ] = self._quiet_factors
         c[C_QUIET] = q
 
     @property

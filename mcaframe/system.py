@@ -187,6 +187,9 @@ class System:
 
     def _csr(self):
         self.off, self.adj = build_csr(self.n, self.PI[L.QI].copy(), self.PI[L.QJ].copy())
+        # every change of the pair list passes here (first search, rebuild, checkpoint): its
+        # count keys what is derived from the topology (Integrator._set_quiet's factors)
+        self.topology = getattr(self, "topology", 0) + 1
 
     def rebuild(self):
         """Verlet-list rebuild: keep every pair that carries state (bonded, touching, or open

@@ -54,7 +54,8 @@ def quiet_level(c: _Ctx):
     if ret is None:
         return ("skip", "no return_map of its own: the core's radial return with yield_stress "
                         "(check hardening_consistent)")
-    G = float(c.material["youngs_modulus"]) / (2.0 * (1.0 + float(c.material["poisson_ratio"])))
+    from .pairs import _material
+    G = _material(c).G
     own = law.own_state("element")
     st0 = np.array([[float(v.initial)] for v in own]).reshape(len(own), 1)
     x = _states(rng, _N_RANDOM, 2, qq)
