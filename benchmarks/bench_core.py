@@ -62,15 +62,16 @@ LAWS = {
 # --------------------------------------------------------------------------------------------
 # the systems
 # --------------------------------------------------------------------------------------------
-def block(n_target: int) -> System:
-    """Square-ish free hexagonal block of about ``n_target`` elements."""
+def block(n_target: int, **system_kw) -> System:
+    """Square-ish free hexagonal block of about ``n_target`` elements (``system_kw``: System's
+    ``dtype`` and ``pair_dtype``)."""
     side = math.sqrt(n_target * 0.5 * SQRT3) * D
     pts = hex_points(Rectangle(0.0, side, 0.0, side), D)
     n = len(pts)
     sc = SceneData(x=pts, d=D, thickness=D, body=np.zeros(n, np.int32), group=np.zeros(n, np.int8),
                    bcmask=np.zeros(n, np.int32), bcv=np.zeros((n, 2)), materials=[STEEL],
                    material=np.zeros(n, np.int32))
-    return System(sc)
+    return System(sc, **system_kw)
 
 
 def excite(sysm: System, amp: float = 0.05):

@@ -1,6 +1,16 @@
-"""What float32 arithmetic could buy at most, and what it costs in precision: the bare kernel.
+"""What float32 arithmetic buys, and what it costs in precision: the bare kernel, and the MCA
+step's float32 paths.
 
-    python benchmarks/bench_float32.py [--rounds 5] [--n 40000]
+    python benchmarks/bench_float32.py [--rounds 5] [--n 40000] [--skip-bare] [--skip-mca]
+
+**The MCA step** (``--skip-mca`` leaves it out): the elastic 40k block of ``bench_core.py``
+(damping 0.1, 2 sweeps) with each ``run.precision`` (``mcaframe.runner.PRECISIONS``): float64;
+"mixed" (float64 elements, float32 pairs); "float32" (both).  With float32 pairs the all-bonded
+pair rows compute in float32 (``PAIR32`` in ``mcaframe/kernel/template/config.py``; 8 AVX2
+lanes instead of 4), and every pass moves half the pair bytes.  Serial and on 2 threads,
+interleaved; then the error of each against float64 after the same ``--error-steps`` steps on a
+3k block: the largest velocity, spin, pair-stress and dashpot-stress differences over the
+largest float64 value, and the energy-balance residual over the initial kinetic energy.
 
 The bare 6-bond spring kernel of ``bench_core.py`` (``make_bare(parallel, dtype)``; the ceiling
 of any MCA step on this lattice) in float64 and in float32 *arithmetic* (every array, constant
@@ -60,9 +70,78 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--n", type=int, default=40000)
     ap.add_argument("--target", type=float, default=1.0, help="seconds per timing")
+    ap.add_argument("--skip-bare", action="store_true")
+    ap.add_argument("--skip-mca", action="store_true")
+    ap.add_argument("--error-steps", type=int, default=2000)
     a = ap.parse_args(argv)
     print(f"{time.strftime('%Y-%m-%d %H:%M')}, load average {os.getloadavg()[0]:.2f}, "
           f"{os.cpu_count()} CPUs", flush=True)
+    if not a.skip_mca:
+        mca(a)
+    if not a.skip_bare:
+        bare(a)
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
+def _mca_block(n, precision, parallel):
+    from mcaframe.integrator import Integrator
+    from mcaframe.model import build_model
+    from mcaframe.runner import PRECISIONS
+    sysm = bc.block(n, **PRECISIONS[precision])
+    bc.excite(sysm)
+    return Integrator(sysm, build_model({}, {}), damping=0.1, parallel=parallel)
+
+
+def mca(a):
+    """The MCA elastic block in each precision: speed, then error against float64."""
+    from mcaframe import layout as L
+    precs = ("float64", "mixed", "float32")
+    its = {}
+    for par in (False, True):
+        for prec in precs:
+            it = _mca_block(a.n, prec, par)
+            it.advance(2)                                 # compile (or load the disk cache)
+            its[(par, prec)] = it
+    n = its[(False, "float64")].sys.n
+    steps = {k: bc.calibrate(it, n, a.target) for k, it in its.items()}
+    res = {k: [] for k in its}
+    for _ in range(a.rounds):
+        for k, it in its.items():
+            nb.set_num_threads(2 if k[0] else 1)
+            res[k].append(bc.rate(it, n, steps[k]))
+    nb.set_num_threads(int(nb.config.NUMBA_NUM_THREADS))
+    print(f"\nMCA elastic block, {n} elements, element-steps/s (median of {a.rounds} / best)")
+    for par in (False, True):
+        ref = statistics.median(res[(par, "float64")])
+        line = [f"  {'2 threads' if par else 'serial':9s}"]
+        for prec in precs:
+            r = res[(par, prec)]
+            line.append(f"{prec} {statistics.median(r):.3e} / {max(r):.3e} "
+                        f"({statistics.median(r) / ref:.2f}x)")
+        print("  ".join(line), flush=True)
+    errs = {prec: _mca_block(3000, prec, False) for prec in precs}
+    ke0 = errs["float64"]._ke()
+    for it in errs.values():
+        it.advance(a.error_steps)
+    ref = errs["float64"].sys
+    print(f"\nerror against float64 after {a.error_steps} steps (3k block, serial): max |diff| /"
+          " max |float64|")
+    rows = (("vx", "E", L.EVX), ("omega", "E", L.EOM), ("sigma", "PF", L.PSA),
+            ("tau", "PF", L.PTA), ("dashpot sigma", "PF", L.PVN))
+    for prec, it in errs.items():
+        out = [f"  {prec:8s}"]
+        for name, arr, row in rows:
+            x = getattr(ref, arr)[row]
+            y = getattr(it.sys, arr)[row].astype(np.float64)
+            out.append(f"{name} {np.abs(x - y).max() / np.abs(x).max():.1e}")
+        out.append(f"energy residual / KE0 {it.energies()['balance_residual'] / ke0:+.1e}")
+        print("  ".join(out))
+    d = float(ref.d)
+    print(f"  float32 spacing of a pair length d = {d:.2e} m: {np.spacing(np.float32(d)):.2e} m, "
+          f"a strain of {np.spacing(np.float32(d)) / d:.1e}")
+
+
+def bare(a):
     sysm = bc.block(a.n)
     bc.excite(sysm)
     dt = bc.mca_integrator(500, {}, False).dt          # the MCA default dt (0.25 d / c_p)
@@ -94,7 +173,6 @@ def main(argv=None):
     step = 10.0 * dt
     print(f"\nfloat32 spacing at 1.5 mm: {ulp:.2e} m; one step of the sliding layer at 10 m/s: "
           f"{step:.2e} m; rounding of one step's displacement: {ulp / step:.1%}")
-    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -39,7 +39,8 @@ SETTINGS = [
     ("dt_factor 0.4", ["run.dt_factor=0.4"]),
     ("mean-stress sweeps 1 (predictor only)", ["run.mean_stress_iterations=1"]),
     ("mean-stress sweeps 4", ["run.mean_stress_iterations=4"]),
-    ("float32 storage", ['run.precision="float32"']),
+    ("precision mixed (float32 pairs)", ['run.precision="mixed"']),
+    ("precision float32", ['run.precision="float32"']),
     ("d = 50 um (8 x 16 elements)", ['scene.element_size="50 um"', "scene.rows=8", "scene.columns=16"]),
     ("d = 12.5 um (32 x 64 elements)", ['scene.element_size="12.5 um"', "scene.rows=32", "scene.columns=64"]),
 ]
@@ -66,7 +67,7 @@ def main(argv=None):
     print(f"load average at start {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, extra) in enumerate(settings):       # compile every kernel once, untimed
-            if i < 6:
+            if i < 7:
                 run(extra + ["scene.strain=0.0001"], Path(tmp) / f"warm{i}")
         res = {}
         for rep in range(3):                                 # interleaved; fastest of 3 kept

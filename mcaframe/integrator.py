@@ -91,7 +91,8 @@ class Integrator:
         self.uniform = bool(uniform is not False and system.n > 0
                             and np.all(system.EI[L.IMAT] == 0)
                             and all(np.all(E[f] == E[f, 0]) for f in (L.ERAD, L.EMASS, L.EJ))
-                            and np.all(system.PF[L.PAREA] == system.face_area))
+                            and np.all(system.PF[L.PAREA]
+                                       == system.PF.dtype.type(system.face_area)))
         # quiet steps (QUIET in mcaframe/kernel/template/config.py) are compiled for a block
         # whose pairs are all bonded at the start (a specimen, a body before contact); a scene
         # of bodies in contact does without them and their compile time
@@ -100,7 +101,8 @@ class Integrator:
         # (the kernel's variant flags, for model.kernel; also for the serial twin of a
         # parallel run, runner._earns_its_compile)
         self.kernel_options = dict(uniform=self.uniform, quiet=self.quiet_steps,
-                                   quiet_rows=self.quiet_steps and one_body)
+                                   quiet_rows=self.quiet_steps and one_body,
+                                   pair32=system.PF.dtype == np.float32)
         self.kernel = model.kernel(parallel=parallel, **self.kernel_options)
         el_vars, pair_vars, _ = model.state_layout()
         system.set_law_state(el_vars, pair_vars)
@@ -274,7 +276,7 @@ class Integrator:
                                 value=f"{meta['n']} elements, the recipe builds {s.n}")
             E = np.stack([groups["elements"][n] for n in L.E_FIELDS]).astype(s.dtype)
             EI = np.stack([groups["element_ints"][n] for n in L.EI_FIELDS]).astype(np.int32)
-            PF = np.stack([groups["pairs"][n] for n in L.P_FIELDS]).astype(s.dtype)
+            PF = np.stack([groups["pairs"][n] for n in L.P_FIELDS]).astype(s.pair_dtype)
             PI = np.stack([groups["pair_ints"][n] for n in L.PI_FIELDS]).astype(np.int32)
             acc = np.asarray(groups["integrator"]["acc"], np.float64)
             saved = np.asarray(groups["integrator"]["ctrl"], np.float64)

@@ -44,10 +44,11 @@ class Model:
         return bool(el.options.get("mean_stress", el.options.get("many_body", False)))
 
     def kernel(self, parallel: bool = False, uniform: bool = False, quiet: bool = False,
-               quiet_rows: bool = False):
+               quiet_rows: bool = False, pair32: bool = False):
         """The composed step kernel; ``quiet``: with quiet steps where the laws allow them
         (every plasticity and fracture law gives ``quiet_below``), ``quiet_rows``: and the
-        all-bonded rows on them (see :func:`mcaframe.kernel.compose`)."""
+        all-bonded rows on them; ``pair32``: for float32 pair state, whose all-bonded rows
+        compute in float32 (see :func:`mcaframe.kernel.compose`)."""
         adh = self.laws.get("adhesion")
         # (normalised, so that no two keys name the same kernel: quiet steps skip the passes of
         # plasticity, fracture and adhesion laws, and the rows need one of the first two and one
@@ -61,7 +62,7 @@ class Model:
                                mean_stress=self.mean_stress, parallel=parallel,
                                adhesion_secant=bool(adh is not None and adh.options.get("secant")),
                                uniform=uniform, state_rows=self.state_layout()[2],
-                               quiet=quiet, quiet_rows=quiet_rows)
+                               quiet=quiet, quiet_rows=quiet_rows, pair32=bool(pair32))
 
     def quiet_level(self) -> float | None:
         """The stress level [Pa] below which none of the scene's plasticity and fracture laws

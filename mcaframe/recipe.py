@@ -66,11 +66,14 @@ RUN_KEYS = {
                                    "element-steps (elements x steps; 1e12 is about 17 h at "
                                    "1.6e7 element-steps/s)", default=1e12, lo=0.0, lo_open=True),
 }
-# precision: storage of the element and pair state (arithmetic inside the kernel is float64)
+# precision: the type of the element and pair state: "float64"; "mixed" (float64 elements,
+# float32 pairs: the all-bonded pair rows compute in float32, PAIR32 in
+# mcaframe/kernel/template/config.py); "float32" (both float32; positions then lose what a step
+# moves them, README "float32")
 # quiet_steps: skip the element-stress and breaking passes where no law can act (exact up to
 # rounding, mcaframe/kernel/template/config.py QUIET); false runs them on every step
 RUN_FLAGS = {"parallel": ("auto", True, False), "plane": ("strain", "stress"),
-             "precision": ("float64", "float32"), "preset": ("default", "fast", "accurate"),
+             "precision": ("float64", "mixed", "float32"), "preset": ("default", "fast", "accurate"),
              "quiet_steps": (True, False)}
 # run.preset: named points of the speed/accuracy trade, numerical knobs only (the element size,
 # the velocity and the damping change the model, see docs/wear.md, and are never set by a

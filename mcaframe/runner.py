@@ -68,6 +68,11 @@ from .system import System
 _rows_from_groups = rows_from_groups      # (the name mcaframe.api looks up)
 
 
+# run.precision: the types of the element and the pair state (System)
+PRECISIONS = {"float64": dict(dtype=np.float64), "float32": dict(dtype=np.float32),
+              "mixed": dict(dtype=np.float64, pair_dtype=np.float32)}
+
+
 def build(recipe: Recipe, threads_of: dict | None = None):
     """Resolve a recipe into (scene, integrator, run options) without running anything.
     ``threads_of``: the thread choice of the run being continued (a checkpoint's ``threads``),
@@ -119,8 +124,7 @@ def _build(recipe: Recipe, threads_of: dict | None = None):
     scene = available[stype](recipe, material, model)
     try:
         sd = scene.build()
-        system = System(sd, plane=opts["plane"],
-                        dtype=np.float32 if opts["precision"] == "float32" else np.float64)
+        system = System(sd, plane=opts["plane"], **PRECISIONS[opts["precision"]])
     except MemoryError:
         raise UserError("not enough memory to build the scene", file=recipe.where("scene.element_size"),
                         key="scene.element_size", value=scene_tab.get("element_size"),

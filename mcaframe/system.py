@@ -89,7 +89,8 @@ class SceneData:
 class System:
     """State arrays (structure of arrays) plus the neighbour list."""
 
-    def __init__(self, scene: SceneData, plane: str = "strain", dtype=np.float64):
+    def __init__(self, scene: SceneData, plane: str = "strain", dtype=np.float64,
+                 pair_dtype=None):
         self.scene = scene
         n = scene.x.shape[0]
         if n == 0:
@@ -100,7 +101,10 @@ class System:
         self.box = (float(scene.box[0]), float(scene.box[1]))
         self.plane = plane
         self.MAT = np.array([m.row(plane) for m in scene.materials])
+        # the element state's type, and the pair state's (by default the same; run.precision
+        # "mixed": float64 elements, float32 pairs, see PAIR32 in the step template)
         self.dtype = np.dtype(dtype)
+        self.pair_dtype = np.dtype(dtype if pair_dtype is None else pair_dtype)
         E = np.zeros((len(L.E_FIELDS), n))
         R = 0.5 * scene.d
         mat = np.asarray(scene.material, np.int32)
@@ -161,7 +165,7 @@ class System:
         PF[L.PGAP] = np.where(bonded | touching, 0.0, gap)
         self._set_geometry(PF, pi, pj, r)
         PF[L.PAREA] = self.face_area
-        self.PF, self.PI = PF.astype(self.dtype), PI
+        self.PF, self.PI = PF.astype(self.pair_dtype), PI
         self.nbond0 = int(bonded.sum())
         bb = self.EI[L.IBODY, pi[bonded]]
         self.bonds0_by_body = {int(k): int(v) for k, v in zip(*np.unique(bb, return_counts=True))}

@@ -21,6 +21,8 @@ Tolerances (d the element size, s_max the largest pair stress):
 * float32 storage: displacements to (steps + 1) ulp of the positions; energies and the
   driven rows' reaction to 2 %, the mean shear stress to 1e-3 of its largest value (the
   local pair stresses differ by up to ~20 % at these small strains, see the test);
+* mixed precision (float32 pairs): the stored pair lengths and normals are the float32
+  rounding of the float64 geometry, to the bit; the rest within the float32 storage bounds;
 * energy balance: residual below 1e-3 (float32: 5e-3) of the work done (the work of the
   pair forces is booked by the trapezoidal rule; ~1e-4 here).
 
@@ -46,7 +48,7 @@ NEVER = 1e15                 # a strength or yield stress never reached
 STEPS = (1, 99, 200)         # three calls (the state is handed over between them)
 
 
-def strip(dtype=np.float64, two_materials=False):
+def strip(dtype=np.float64, two_materials=False, pair_dtype=None):
     """A strip periodic in x, its two lowest rows driven at (2, 0.5) m/s, the rest free."""
     pts, Lx = strip_points(NCOL, NROW)
     n = len(pts)
@@ -55,7 +57,8 @@ def strip(dtype=np.float64, two_materials=False):
     bcv = np.zeros((n, 2))
     bcv[low] = (2.0, 0.5)
     s = System(scene_from_points(pts, box=(Lx, 0.0), bcmask=bcmask, bcv=bcv,
-                                 group=np.where(low, 2, 0)), plane="strain", dtype=dtype)
+                                 group=np.where(low, 2, 0)), plane="strain", dtype=dtype,
+               pair_dtype=pair_dtype)
     if two_materials:
         # two identical materials: the general coefficients (per-pair lookups and divisions)
         s.scene.materials = [Material(STEEL["rho"], STEEL["E"], STEEL["nu"])] * 2
@@ -151,6 +154,45 @@ def test_float32_storage_follows_float64(reference):
     sxy = a.E[L.ESXY]
     assert b.E[L.ESXY].astype(np.float64).mean() == pytest.approx(sxy.mean(),
                                                                    abs=1e-3 * np.abs(sxy).max())
+    assert_balance(it, 5e-3)
+
+
+def _pair_geometry(s):
+    """Each pair's length and unit normal from the element positions, in float64, as the
+    kinematics pass forms them (the x period's image taken with d * (1 / L))."""
+    i, j = s.PI[L.QI], s.PI[L.QJ]
+    dx = s.E[L.EX, j].astype(np.float64) - s.E[L.EX, i]
+    dy = s.E[L.EY, j].astype(np.float64) - s.E[L.EY, i]
+    Lx = s.box[0]
+    dx = np.where(np.abs(dx) > 0.5 * Lx, dx - Lx * np.floor(dx * (1.0 / Lx) + 0.5), dx)
+    r = np.sqrt(dx * dx + dy * dy)
+    ir = 1.0 / r
+    return r, dx * ir, dy * ir
+
+
+def test_mixed_precision_rounds_the_pair_geometry_before_differencing(reference):
+    """run.precision = "mixed": float64 elements, float32 pairs, whose all-bonded rows compute
+    in float32 (PAIR32).  The kinematics stores fl32(r) and fl32(n) of the float64 geometry and
+    differences the stored values, so the lengths the pair update integrates add up to
+    fl32(r_now) - fl32(r_0) exactly (Sterbenz), whatever the number of steps: checked as the
+    stored length and normal being the float32 rounding of the final positions' geometry, to the
+    bit.  The state then follows float64's within the float32 storage test's bounds (energies,
+    reaction, mean shear stress): a stored length resolves a strain of ulp(d) / d = 7e-8, i.e.
+    2G x 7e-8 = 12 kPa of pair stress in steel, and a step's own length change to 1.8e-12 m."""
+    it = run(strip(pair_dtype=np.float32))
+    a, b = reference.sys, it.sys
+    assert b.E.dtype == np.float64 and b.PF.dtype == np.float32
+    assert it.uniform and it.kernel.py_func.__globals__["FP"] is np.float32
+    r, nx, ny = _pair_geometry(b)
+    np.testing.assert_array_equal(b.PF[L.PRP], r.astype(np.float32))
+    np.testing.assert_array_equal(b.PF[L.PNX], nx.astype(np.float32))
+    np.testing.assert_array_equal(b.PF[L.PNY], ny.astype(np.float32))
+    ea, eb = reference.energies(), it.energies()
+    for k in ("kinetic", "elastic", "external_work", "damping_dissipation"):
+        assert eb[k] == pytest.approx(ea[k], rel=2e-2), k
+    assert it.reactions()["driven_fx"] == pytest.approx(reference.reactions()["driven_fx"], rel=2e-2)
+    sxy = a.E[L.ESXY]
+    assert b.E[L.ESXY].mean() == pytest.approx(sxy.mean(), abs=1e-3 * np.abs(sxy).max())
     assert_balance(it, 5e-3)
 
 

@@ -94,7 +94,7 @@ _ROLES = (
 def compose(plasticity=None, fracture=None, adhesion=None, friction=None, elasticity=None,
             mean_stress: bool = True, parallel: bool = False, adhesion_secant: bool = False,
             uniform: bool = False, state_rows: tuple = (), quiet: bool = False,
-            quiet_rows: bool = False):
+            quiet_rows: bool = False, pair32: bool = False):
     """Return the specialised ``run_steps`` kernel for these law functions.
 
     Each argument is a dict of jitted functions from a :class:`~mcaframe.laws.Law` (or ``None``
@@ -127,16 +127,19 @@ def compose(plasticity=None, fracture=None, adhesion=None, friction=None, elasti
     block where a bound on the stresses stays below that level (``QUIET`` in the template);
     ``quiet_rows``: on those steps, while no element has yielded, the all-bonded rows of the
     elastic kernel (``QFAST``; they add about a fifth to the compile time).
+
+    ``pair32``: the pair state is float32 (``run.precision`` "mixed" or "float32"); the
+    all-bonded pair rows then compute in float32 (``PAIR32`` in the template).
     """
     fams = {"elasticity": elasticity, "plasticity": plasticity, "fracture": fracture,
             "adhesion": adhesion, "friction": friction}
     rows = tuple(tuple(r) for r in state_rows)
     key = tuple(tuple(sorted((k, id(v)) for k, v in (f or {}).items())) for f in fams.values())
-    quiet = (bool(quiet), bool(quiet and quiet_rows))
-    key += (bool(mean_stress), bool(parallel), bool(adhesion_secant), bool(uniform), rows, quiet)
+    variant = (bool(quiet), bool(quiet and quiet_rows), bool(pair32))
+    key += (bool(mean_stress), bool(parallel), bool(adhesion_secant), bool(uniform), rows, variant)
     if key not in _CACHE:
         _CACHE[key] = _build(fams, bool(mean_stress), bool(parallel), bool(adhesion_secant),
-                             bool(uniform), rows, quiet)
+                             bool(uniform), rows, variant)
     return _CACHE[key]
 
 
@@ -175,17 +178,18 @@ _STATE_SLOTS = (("plasticity", "element", "PL_E0", "PL_E1"),
 
 
 def _config(fams, many, parallel, secant, uniform, imports: dict | None, cache: bool,
-            rows=(), quiet=(False, False)) -> str:
+            rows=(), variant=(False, False, False)) -> str:
     """The configuration block: flags, and the law functions (imported, or taken from the
-    namespace entry ``_LAWS`` for the in-memory fallback)."""
+    namespace entry ``_LAWS`` for the in-memory fallback).  ``variant``: (quiet steps, their
+    all-bonded rows, float32 pair arithmetic), see :func:`compose`."""
     on = {f: fams[f] is not None for f in fams}
     fric_state = _has(fams, "friction", "limit_state")
     lines = [_BEGIN + " (written by mcaframe.kernel.compose)",
              f"PLAST = {on['plasticity']}", f"FRAC = {on['fracture']}",
              f"ADH = {on['adhesion']}", f"FRIC = {on['friction']}", f"SECANT = {secant}",
              f"MANY = {many}", f"FRIC_ST = {fric_state}", f"UNIFORM = {uniform}",
-             f"PARALLEL = {parallel}", f"CACHE = {cache}", f"QUIET_LAWS = {quiet[0]}",
-             f"QUIET_ROWS = {quiet[1]}"]
+             f"PARALLEL = {parallel}", f"CACHE = {cache}", f"QUIET_LAWS = {variant[0]}",
+             f"QUIET_ROWS = {variant[1]}", f"PAIR32 = {variant[2]}"]
     lines += _state_lines(rows)
     for fam, role, fname in _ROLES:
         if not _has(fams, fam, fname):
@@ -244,14 +248,14 @@ def cache_dir() -> Path:
     return Path(base) / "kernels"
 
 
-def _build(fams, many, parallel, secant, uniform, rows=(), quiet=(False, False)):
+def _build(fams, many, parallel, secant, uniform, rows=(), variant=(False, False, False)):
     template = _template.source()
     fns = {role: fams[fam][fname] for fam, role, fname in _ROLES if _has(fams, fam, fname)}
     imports = {role: _importable(fn) for role, fn in fns.items()}
     use_disk = os.environ.get("MCAFRAME_KERNEL_CACHE", "1") != "0" and all(imports.values())
     if use_disk:
         source = _specialise(template, _config(fams, many, parallel, secant, uniform, imports, True,
-                                               rows, quiet))
+                                               rows, variant))
         h = hashlib.sha256(source.encode())
         h.update(Path(_layout.__file__).read_bytes())
         h.update(Path(_control.__file__).read_bytes())
@@ -269,7 +273,7 @@ def _build(fams, many, parallel, secant, uniform, rows=(), quiet=(False, False))
     # in memory: the same template, the law functions handed over as the module global _LAWS,
     # imported from a private temporary folder (nothing is cached)
     source = _specialise(template, _config(fams, many, parallel, secant, uniform, None, False,
-                                           rows, quiet))
+                                           rows, variant))
     global _N_MEM
     _N_MEM += 1
     folder = Path(tempfile.mkdtemp(prefix="mcaframe-kernel-"))

@@ -90,7 +90,7 @@ def _noop_limit_state(sig, tau, st, k, p):
 # >>> configuration (kernel.compose replaces this block)
 PLAST = FRAC = ADH = FRIC = FRIC_ST = SECANT = UNIFORM = False
 MANY = True
-PARALLEL = CACHE = QUIET_LAWS = QUIET_ROWS = False
+PARALLEL = CACHE = QUIET_LAWS = QUIET_ROWS = PAIR32 = False
 PL_E0 = PL_E1 = FC_P0 = FC_P1 = 0
 trac_fn = pot_fn = _noop_scalar
 break_fn = _noop_frac
@@ -158,6 +158,19 @@ QUIET = QUIET_LAWS and STRESS_EACH_STEP
 # rows' compile time, paid only by kernels composed for an all-bonded block.
 QFAST = QUIET and QUIET_ROWS and UNIFORM and (PLAST or FRAC)
 FASTP = FASTB or QFAST
+# Float32 arithmetic (PAIR32: the pair state is stored in float32, run.precision "mixed" or
+# "float32").  FP is the pair state's type; the all-bonded pair rows (_bonded_rows) then compute
+# in it, with their scalars and scratch rows cast to it and their constants typed by it (ONE),
+# since a float64 literal or array would promote every operation to float64.  The kinematics
+# rounds first and differences after: the stored length is fl(r) and the length change
+# fl(r) - fl(r_old), exact in float32 (Sterbenz), so the lengths the pair update integrates
+# telescope to fl(r_now) - fl(r_0) however many steps; the axis rotation is the cross product of
+# the stored unit normals fl(n_old), fl(n) in float64 (exact products), so the rotations too add
+# up to the angle between the stored normals.  Positions, velocities and element stresses keep
+# E's type.  With float64 pair state FP(x) is x and ONE is 1.0: the same code, bit-identical.
+FP = np.float32 if PAIR32 else np.float64
+F64 = np.float64
+ONE = FP(1.0)
 
 
 @nb.njit(inline="always")

@@ -185,7 +185,7 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
 
 
 @nb.njit(parallel=PARALLEL, **JIT)
-def pair_update(E, EI, PF, PI, MAT, KT, KR, QM, ctrl, el_p, ad_p, fc_p, PS, dt, nch, allb,
+def pair_update(E, EI, PF, PI, MAT, KP, KR, QM, ctrl, el_p, ad_p, fc_p, PS, dt, nch, allb,
                 qon):
     """Pass 4: the elastic trial of every touching pair (_pair_trial), the contact rules of
     unbonded pairs (touching_rules, open_update), the pair dashpot; without plasticity and
@@ -194,7 +194,8 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, QM, ctrl, el_p, ad_p, fc_p, PS, dt, 
     release, dashpot).  A friction law with pair state (FRIC_ST) gets its update here, once
     a step for every touching unbonded pair, before the contact rules.  ``qon`` (QUIET, this
     call all bonded): also the forces, and each chunk's largest |sigma|, |tau| of the halves
-    into ``QM[ch]`` for the quiet-step bound (config.py)."""
+    into ``QM[ch]`` for the quiet-step bound (config.py).  ``KP``: the rows' scratch, of the pair
+    state's type (FP)."""
     P = PF.shape[1]
     tvisc = ctrl[C_TVISC]
     fs = PS[FC_P0:FC_P1]
@@ -215,7 +216,7 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, QM, ctrl, el_p, ad_p, fc_p, PS, dt, 
             # means no plasticity or fracture law, Q = inf: no bound is needed)
             smx = 0.0
             tmx = 0.0
-            kt = KT[ch]
+            kt = KP[ch]
             for b0 in range(lo, hi, KBLK):
                 b1, nk = _block(b0, hi)
                 for q in range(nk):
@@ -230,7 +231,8 @@ def pair_update(E, EI, PF, PI, MAT, KT, KR, QM, ctrl, el_p, ad_p, fc_p, PS, dt, 
                              PF[PDPHI, b0:b1], PF[PTA, b0:b1], PF[PVN, b0:b1],
                              PF[PVT, b0:b1], PF[PNX, b0:b1], PF[PNY, b0:b1], PF[PFX, b0:b1],
                              PF[PFY, b0:b1], PF[PMA, b0:b1], PF[PMB, b0:b1], kt[4, :nk],
-                             dt, k0, A0, c0, invR0, G0, R0, cvn0, cvt0, hS0, S0, el_p)
+                             FP(dt), FP(k0), FP(A0), FP(c0), FP(invR0), FP(G0), FP(R0),
+                             FP(cvn0), FP(cvt0), FP(hS0), FP(S0), el_p)
                 if tvisc > 0.0:
                     # (in pair order, as the general loop adds them)
                     for q in range(nk):

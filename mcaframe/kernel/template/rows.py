@@ -35,7 +35,7 @@ def _half_strains(ea0, eb0, dea, deb, Ri, Rj):
     q = R (1 + eps), which carry the shear force's torque."""
     ea = ea0 + dea
     eb = eb0 + deb
-    return ea, eb, Ri * (1.0 + ea), Rj * (1.0 + eb)
+    return ea, eb, Ri * (ONE + ea), Rj * (ONE + eb)
 
 
 @nb.njit(inline="always")
@@ -156,10 +156,13 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
         dy = _min_image_sel(dys[p], Ly1, iLy, hy)
         r = math.sqrt(dx * dx + dy * dy)
         ir = 1.0 / r
-        nx = dx * ir
-        ny = dy * ir
-        ox = nx_[p]
-        oy = ny_[p]
+        # (PAIR32: rounded to the stored type before they are differenced, config.py; with
+        # float64 pair state FP and F64 change nothing)
+        rf = FP(r)
+        nx = FP(dx * ir)
+        ny = FP(dy * ir)
+        ox = F64(nx_[p])
+        oy = F64(ny_[p])
         cr = ox * ny - oy * nx
         dt_ = ox * nx + oy * ny
         bad += 0 if dt_ > 0.9999 else 1
@@ -168,8 +171,8 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
         dphi[p] = cr * (1.0 + cr * cr * (1.0 / 6.0 + 0.075 * cr * cr))
         dots[p] = dt_
         dxs[p] = cr
-        dr[p] = r - rp[p]
-        rp[p] = r
+        dr[p] = rf - rp[p]
+        rp[p] = rf
         nx_[p] = nx
         ny_[p] = ny
     return bad
@@ -183,7 +186,8 @@ def _bonded_rows(dsi, dsj, omi, omj, dr_, psa, pea, peb, prp, pdphi, pta, pvn, p
     dashpot and the pair force.  The stresses come from the elasticity law (el_n, el_t).  ``dsi, dsj, omi, omj`` are the two elements' mean-stress
     increments and spins, gathered; ``ed`` receives each pair's dashpot dissipation (no sum
     here: a floating-point sum in the loop would stop LLVM vectorising it).  Without damping
-    (cvn0 = cvt0 = 0) the dashpot terms are zeros."""
+    (cvn0 = cvt0 = 0) the dashpot terms are zeros.  With float32 pair state (PAIR32) every
+    argument is float32, and so is the arithmetic (8 lanes of AVX2 instead of 4)."""
     for q in range(dr_.shape[0]):
         dr = dr_[q]
         di = dsi[q]

@@ -133,10 +133,12 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
     # every pair bonded (see FASTB; set by the integrator before each call: a check here
     # would be one more parallel region)
     allb = FASTB and ctrl[C_ALLB] > 0.5
-    # scratch rows of passes 2, 4 and 7, one allocation per call (a call runs up to an output
+    # scratch rows of passes 2 and 7 (KT, float64) and of the all-bonded rows of pass 4 (KP, the
+    # pair state's type, see PAIR32), one allocation per call (a call runs up to an output
     # row of steps); with an adhesion law, KR carries each half's mean-stress change released
     # in pass 4, which pass 5 books per element
     KT = np.empty((nch, 6, KBLK))
+    KP = np.empty((nch, 5, KBLK), FP)
     KR = np.empty((2, P if ADH else 0))
     # quiet steps (QUIET in config.py): this call is all bonded and the laws' level Q > 0
     qlev = ctrl[C_QUIET]
@@ -156,7 +158,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
         fb = allb or (QFAST and qon and eqh)
         if MANY:
             mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, fb)
-        e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KT, KR, QM,
+        e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KP, KR, QM,
                                                            ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                                                            fb, qon)
         if QFAST and PLAST and not fb:
