@@ -67,8 +67,9 @@ def main(argv=None):
     print(f"load average at start {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         for i, (name, extra) in enumerate(settings):       # compile every kernel once, untimed
-            if i < 7:
-                run(extra + ["scene.strain=0.0001"], Path(tmp) / f"warm{i}")
+            if i < 7:           # (too short for the elastic fit: only the compile matters)
+                run_recipe(load_recipe(RECIPE, BASE + extra + ["scene.strain=0.0001"]),
+                           Path(tmp) / f"warm{i}", progress=False, quiet=True)
         res = {}
         for rep in range(3):                                 # interleaved; fastest of 3 kept
             for i, (name, extra) in enumerate(settings):

@@ -9,7 +9,7 @@ Sections::
     [run]       dt, dt_factor, damping, drag, mean_stress_iterations, parallel, threads, plane,
                 preset ("default" | "fast" | "accurate", see PRESETS), quiet_steps (true |
                 false: skip the law passes on steps where no law can act; exact),
-                output_every
+                precision ("float64" | "mixed": float32 pair state | "float32"), output_every
     [outputs]   mcap, rerun, checkpoint (paths relative to --out), every, every_time, ...
     [plugins]   files = ["my_law.py", ...]: recipe-local plugin files, relative to the recipe
                 (loaded like an installed plugin; see docs/plugins.md)
