@@ -241,3 +241,28 @@ def test_parallel_all_laws_equals_serial():
                                    atol=1e-12 * np.abs(a.sys.E[f]).max())
     for k in ("plastic_dissipation", "fracture_energy", "external_work"):
         assert b.energies()[k] == pytest.approx(a.energies()[k], rel=1e-10)
+
+
+@pytest.mark.parametrize("precision, e_type, p_type", [
+    ("float64", np.float64, np.float64), ("mixed", np.float64, np.float32),
+    ("float32", np.float32, np.float32)])
+def test_recipe_key_precision(precision, e_type, p_type):
+    """``run.precision``: the element and pair state types it names; a resumed run loads a
+    checkpoint's state into those types (the state round-trips bit for bit); anything else is
+    one clear error naming the key and the allowed values."""
+    from mcaframe.errors import UserError
+    from mcaframe.recipe import load_recipe
+    from mcaframe.runner import build
+    recipe = "recipes/uniaxial_tension.toml"
+    it = build(load_recipe(recipe, [f'run.precision="{precision}"']))[1]
+    s = it.sys
+    assert s.E.dtype == e_type and s.PF.dtype == p_type
+    assert it.kernel_options["pair32"] is (p_type == np.float32)
+    groups, meta = it.state()
+    again = build(load_recipe(recipe, [f'run.precision="{precision}"']))[1]
+    again.load_state(groups, meta)
+    assert again.sys.E.dtype == e_type and again.sys.PF.dtype == p_type
+    np.testing.assert_array_equal(again.sys.PF, s.PF)
+    np.testing.assert_array_equal(again.sys.E, s.E)
+    with pytest.raises(UserError, match="run.precision.*float64.*mixed.*float32"):
+        load_recipe(recipe, ['run.precision="float16"']).run_options()
