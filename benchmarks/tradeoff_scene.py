@@ -34,7 +34,8 @@ KNOBS = {
     "time step": ("tradeoff", ["dt_factor 0.4", "default", "dt_factor 0.1"], "dt_factor 0.1"),
     "mean-stress sweeps": ("tradeoff", ["1 mean-stress sweep", "default", "4 mean-stress sweeps"],
                            "4 mean-stress sweeps"),
-    "precision": ("tradeoff", ["float32", "mixed", "default"], "default"),
+    # ("float32 storage": the case's name in tradeoff.toml before run.precision = "mixed")
+    "precision": ("tradeoff", ["float32", "float32 storage", "mixed", "default"], "default"),
     "preset": ("tradeoff", ["preset fast", "default", "preset accurate"], "preset accurate"),
     "element size": ("mesh", ["50 um", "25 um", "12.5 um"], "12.5 um"),
     "sliding velocity": ("sensitivity", ["default", "V / 2"], "V / 2"),

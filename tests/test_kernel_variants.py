@@ -172,13 +172,15 @@ def _pair_geometry(s):
 
 def test_mixed_precision_rounds_the_pair_geometry_before_differencing(reference):
     """run.precision = "mixed": float64 elements, float32 pairs, whose all-bonded rows compute
-    in float32 (PAIR32).  The kinematics stores fl32(r) and fl32(n) of the float64 geometry and
-    differences the stored values, so the lengths the pair update integrates add up to
-    fl32(r_now) - fl32(r_0) exactly (Sterbenz), whatever the number of steps: checked as the
-    stored length and normal being the float32 rounding of the final positions' geometry, to the
-    bit.  The state then follows float64's within the float32 storage test's bounds (energies,
-    reaction, mean shear stress): a stored length resolves a strain of ulp(d) / d = 7e-8, i.e.
-    2G x 7e-8 = 12 kPa of pair stress in steel, and a step's own length change to 1.8e-12 m."""
+    in float32 (PAIR32).  The kinematics stores fl32(r) of the float64 geometry and takes a
+    step's length change as the difference of the stored values, which float32 holds exactly
+    (Sterbenz), so the length changes the pair update integrates add up to
+    fl32(r_now) - fl32(r_0) exactly, however many steps (checked over 40 more steps, summed in
+    float64: a change rounded after the difference, fl32(r - fl32(r_old)), misses this by the
+    roundings of the stored lengths).  The stored normal is fl32 of the geometry's too.  The
+    state then follows float64's within the float32 storage test's bounds (energies, reaction,
+    mean shear stress): a stored length resolves a strain of ulp(d) / d = 7e-8, i.e.
+    2G x 7e-8 = 12 kPa of pair stress in steel."""
     it = run(strip(pair_dtype=np.float32))
     a, b = reference.sys, it.sys
     assert b.E.dtype == np.float64 and b.PF.dtype == np.float32
@@ -194,6 +196,16 @@ def test_mixed_precision_rounds_the_pair_geometry_before_differencing(reference)
     sxy = a.E[L.ESXY]
     assert b.E[L.ESXY].mean() == pytest.approx(sxy.mean(), abs=1e-3 * np.abs(sxy).max())
     assert_balance(it, 5e-3)
+    # the telescoping sum of the length changes
+    top, r0 = b.topology, b.PF[L.PRP].astype(np.float64)
+    total = np.zeros_like(r0)
+    for _ in range(40):
+        it.advance(1)
+        total += b.PF[L.PDR]
+    assert b.topology == top                      # (no neighbour rebuild: the same pairs)
+    moved = b.PF[L.PRP].astype(np.float64) - r0
+    assert np.abs(moved).max() > 100 * float(np.spacing(np.float32(b.d)))  # the strip deforms
+    np.testing.assert_array_equal(total, moved)
 
 
 @pytest.mark.parametrize("family, law", [
@@ -246,20 +258,28 @@ def test_parallel_all_laws_equals_serial():
 @pytest.mark.parametrize("precision, e_type, p_type", [
     ("float64", np.float64, np.float64), ("mixed", np.float64, np.float32),
     ("float32", np.float32, np.float32)])
-def test_recipe_key_precision(precision, e_type, p_type):
+def test_recipe_key_precision(precision, e_type, p_type, tmp_path):
     """``run.precision``: the element and pair state types it names; a resumed run loads a
     checkpoint's state into those types (the state round-trips bit for bit); anything else is
     one clear error naming the key and the allowed values."""
     from mcaframe.errors import UserError
     from mcaframe.recipe import load_recipe
+    from mcaframe.recorders.checkpoint import read_checkpoint, write_checkpoint
     from mcaframe.runner import build
     recipe = "recipes/uniaxial_tension.toml"
     it = build(load_recipe(recipe, [f'run.precision="{precision}"']))[1]
     s = it.sys
     assert s.E.dtype == e_type and s.PF.dtype == p_type
     assert it.kernel_options["pair32"] is (p_type == np.float32)
+    # a state that a fresh build does not have, through the checkpoint file and back
+    rng = np.random.default_rng(7)
+    s.PF[L.PSA] = rng.normal(0.0, 1e8, s.PF.shape[1])
+    s.E[L.EVX] = rng.normal(0.0, 1.0, s.n)
     groups, meta = it.state()
+    path = write_checkpoint(tmp_path / "state.h5", groups, meta)
+    groups, meta = read_checkpoint(path)
     again = build(load_recipe(recipe, [f'run.precision="{precision}"']))[1]
+    assert not np.array_equal(again.sys.PF[L.PSA], s.PF[L.PSA])
     again.load_state(groups, meta)
     assert again.sys.E.dtype == e_type and again.sys.PF.dtype == p_type
     np.testing.assert_array_equal(again.sys.PF, s.PF)
