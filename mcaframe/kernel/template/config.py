@@ -165,8 +165,9 @@ FASTP = FASTB or QFAST
 # rounds first and differences after: the stored length is fl(r) and the length change
 # fl(r) - fl(r_old), exact in float32 (Sterbenz), so the lengths the pair update integrates
 # telescope to fl(r_now) - fl(r_0) however many steps; the axis rotation is the cross product of
-# the stored unit normals fl(n_old), fl(n) in float64 (exact products), so the rotations too add
-# up to the angle between the stored normals.  Positions, velocities and element stresses keep
+# the stored unit normals fl(n_old), fl(n) in float64 (exact products), so the rotations add up
+# to the angle between the stored normals, to the asin series' truncation and the float32
+# rounding of each stored increment.  Positions, velocities and element stresses keep
 # E's type.  With float64 pair state FP(x) is x and ONE is 1.0: the same code, bit-identical.
 FP = np.float32 if PAIR32 else np.float64
 F64 = np.float64

@@ -100,7 +100,16 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                     ssrc = 0.0
                     nb_ = 0
                     # (two loops, not one with both branches: -11 % for the pass)
-                    if it != 1:
+                    k0_ = _u(off[i])
+                    # all bonded and all NC neighbours (an interior element): loops of a
+                    # constant trip count, which LLVM unrolls (the same sums in the same order)
+                    full = FASTP and allb and _u(off[i + 1]) - k0_ == NC
+                    if it != 1 and full:
+                        for k in range(NC):
+                            p, side = _adjacent(adj, k0_ + k)
+                            qdr += PF[PDR, p]
+                        nb_ = NC
+                    elif it != 1:
                         # (sweep 1 takes q from the predictor, below)
                         for k in range(_u(off[i]), _u(off[i + 1])):
                             p, side = _adjacent(adj, k)
@@ -113,7 +122,12 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                                 dsab = PF[PSB, p] - PF[PSA, p]
                                 q += dsab if side == 0 else -dsab
                             nb_ += 1
-                    if it > 0:
+                    if it > 0 and full:
+                        for k in range(NC):
+                            ssrc += E[src, _u(adj[1, k0_ + k])]
+                        if it == 1:
+                            nb_ += NC
+                    elif it > 0:
                         for k in range(_u(off[i]), _u(off[i + 1])):
                             if not (FASTP and allb):
                                 p, side = _adjacent(adj, k)
