@@ -97,83 +97,51 @@ def _mca_block(n, precision, parallel, **kw):
     return Integrator(sysm, build_model({}, {}), damping=0.1, parallel=parallel, **kw)
 
 
-def _rows_copy(FT):
-    """A stand-alone copy of the arithmetic of ``_bonded_rows`` (the default Hooke law), typed by
-    FT throughout, and a jitted driver over blocks of KBLK pairs (as pass 4 calls it)."""
+def _rows_driver(br):
+    """A jitted driver that runs the kernel's own row function ``br`` (``_bonded_rows`` of a
+    composed kernel) over blocks of KBLK pairs, as pass 4 calls it."""
     from mcaframe.kernel.control import KBLK
-    one, two = FT(1.0), FT(2.0)
 
     @nb.njit(fastmath=False, error_model="numpy", nogil=True)
-    def rows(dsi, dsj, omi, omj, dr_, psa, pea, peb, prp, pdphi, pta, pvn, pvt, pnx, pny,
-             pfx, pfy, pma, pmb, ed, dt, k0, A0, c0, invR0, G0, R0, cvn0, cvt0, hS0, S0):
-        for q in range(dr_.shape[0]):
-            dr = dr_[q]
-            di = dsi[q]
-            dea = (k0 * dr + A0 * (dsj[q] - di)) * c0
-            deb = dr * invR0 - dea
-            sa = psa[q] + (two * G0 * dea + A0 * di)
-            ea = pea[q] + dea
-            eb = peb[q] + deb
-            qa = R0 * (one + ea)
-            qb = R0 * (one + eb)
-            pea[q] = ea
-            peb[q] = eb
-            dl = prp[q] * pdphi[q] - (qa * omi[q] + qb * omj[q]) * dt
-            ta = pta[q] + two * G0 * (dl / (qa + qb))
-            psa[q] = sa
-            pta[q] = ta
-            sv = cvn0 * dr
-            tv = cvt0 * dl
-            ed[q] = hS0 * ((pvn[q] + sv) * dr + (pvt[q] + tv) * dl)
-            pvn[q] = sv
-            pvt[q] = tv
-            sb = sa + sv
-            tb = ta + tv
-            pfx[q] = S0 * (sb * pnx[q] - tb * pny[q])
-            pfy[q] = S0 * (sb * pny[q] + tb * pnx[q])
-            pma[q] = qa * S0 * tb
-            pmb[q] = qb * S0 * tb
-
-    @nb.njit(fastmath=False, error_model="numpy", nogil=True)
-    def drive(A, c):
+    def drive(A, c, el_p):
         P = A.shape[1]
         for b in range(0, P, KBLK):
             e = min(b + KBLK, P)
-            rows(A[0, b:e], A[1, b:e], A[2, b:e], A[3, b:e], A[4, b:e], A[5, b:e], A[6, b:e],
-                 A[7, b:e], A[8, b:e], A[9, b:e], A[10, b:e], A[11, b:e], A[12, b:e],
-                 A[13, b:e], A[14, b:e], A[15, b:e], A[16, b:e], A[17, b:e], A[18, b:e],
-                 A[19, b:e], c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10])
+            br(A[0, b:e], A[1, b:e], A[2, b:e], A[3, b:e], A[4, b:e], A[5, b:e], A[6, b:e],
+               A[7, b:e], A[8, b:e], A[9, b:e], A[10, b:e], A[11, b:e], A[12, b:e], A[13, b:e],
+               A[14, b:e], A[15, b:e], A[16, b:e], A[17, b:e], A[18, b:e], A[19, b:e],
+               c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], el_p)
     return drive
 
 
 def rows_alone(a):
-    """The pair rows alone, float64 against float32 (120k pairs, min of 15), and the vector
-    instructions of ``_bonded_rows`` in the composed kernel for float32 pairs."""
+    """The kernel's all-bonded pair rows alone (``_bonded_rows`` of the composed elastic kernel
+    for float64 and for float32 pairs), over 120k pairs, min of 15; and the vector instructions
+    of the float32 one."""
     import re
-
-    import mcaframe.kernel.template.config  # noqa: F401  (LLVM's vectoriser budgets, as the kernel's)
+    os.environ["MCAFRAME_KERNEL_CACHE"] = "0"        # in memory, so that its code can be read
+    try:
+        rows = {prec: _mca_block(2000, prec, False).kernel.py_func.__globals__["_bonded_rows"]
+                for prec in ("float64", "mixed")}
+    finally:
+        os.environ.pop("MCAFRAME_KERNEL_CACHE")
     rng = np.random.default_rng(0)
     best = {}
-    for FT in (np.float64, np.float32):
-        drive = _rows_copy(FT)
+    for prec, FT in (("float64", np.float64), ("mixed", np.float32)):
+        drive = _rows_driver(rows[prec])
         A = (rng.random((20, 120_000)) * 1e-3).astype(FT)
         c = np.array([1e-9, 0.3, 0.2, 0.5, 4e4, 8e10, 1.25e-5, 1e3, 1e3, 1e-5, 2e-5], FT)
-        drive(A, c)
+        el_p = np.zeros(0)
+        drive(A, c, el_p)
         ts = []
         for _ in range(15):
             t = time.perf_counter()
-            drive(A, c)
+            drive(A, c, el_p)
             ts.append(time.perf_counter() - t)
-        best[FT] = min(ts)
-    print(f"\npair rows alone, 120k pairs: float64 {best[np.float64] * 1e6:.0f} us, float32 "
-          f"{best[np.float32] * 1e6:.0f} us ({best[np.float64] / best[np.float32]:.2f}x)")
-    os.environ["MCAFRAME_KERNEL_CACHE"] = "0"        # in memory, so that its code can be read
-    try:
-        it = _mca_block(2000, "mixed", False)
-        it.advance(1)
-    finally:
-        os.environ.pop("MCAFRAME_KERNEL_CACHE")
-    br = it.kernel.py_func.__globals__["_bonded_rows"]
+        best[prec] = min(ts)
+    print(f"\nthe kernel's pair rows alone, 120k pairs: float64 {best['float64'] * 1e6:.0f} us, "
+          f"float32 {best['mixed'] * 1e6:.0f} us ({best['float64'] / best['mixed']:.2f}x)")
+    br = rows["mixed"]
     asm = br.inspect_asm(br.signatures[0])
     ops = {op: len(re.findall(r"\b" + op + r"\b", asm))
            for op in ("vmulps", "vaddps", "vsubps", "vdivps", "vmulpd", "vaddpd", "vcvtps2pd",
