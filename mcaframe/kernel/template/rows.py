@@ -225,6 +225,11 @@ def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y
     moved = 0
     Lx1 = Lx if Lx > 0.0 else 1.0
     Ly1 = Ly if Ly > 0.0 else 1.0
+    # without a period the skin test's displacement is the plain difference: a branch on this
+    # loop invariant, which LLVM takes out of the loop, instead of the periodic image's
+    # vectorised division, floor and selects for every element (measured: the pass-7 rows of
+    # the 40k block 14-17 -> 8.6 ns per element; the periodic runs keep _min_image_exact)
+    periodic = Lx > 0.0 or Ly > 0.0
     hdt = 0.5 * dt
     for q in range(fx_.shape[0]):
         fx = fx_[q]
@@ -267,8 +272,13 @@ def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y
             x_[q] = x
             y_[q] = y
             th_[q] = th_[q] + dt * om2
-            ddx = _min_image_exact(x - x0_[q], Lx, Lx1)
-            ddy = _min_image_exact(y - y0_[q], Ly, Ly1)
+            if periodic:
+                ddx = _min_image_exact(x - x0_[q], Lx, Lx1)
+                ddy = _min_image_exact(y - y0_[q], Ly, Ly1)
+            else:
+                # (what _min_image_exact returns without a period)
+                ddx = x - x0_[q]
+                ddy = y - y0_[q]
             moved += 1 if ddx * ddx + ddy * ddy > skin2 else 0
     return moved
 
