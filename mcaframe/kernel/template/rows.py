@@ -151,9 +151,16 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
     the cross product left in ``dxs`` and the dot product left in ``dots`` (both float64 rows,
     so float32 storage gets the same atan2 as before)."""
     bad = 0
+    # (without a period the pair vector as it is, which _min_image_sel returns too: a
+    # loop-invariant branch, see _element_rows)
+    periodic = hx < math.inf or hy < math.inf
     for p in range(dxs.shape[0]):
-        dx = _min_image_sel(dxs[p], Lx1, iLx, hx)
-        dy = _min_image_sel(dys[p], Ly1, iLy, hy)
+        if periodic:
+            dx = _min_image_sel(dxs[p], Lx1, iLx, hx)
+            dy = _min_image_sel(dys[p], Ly1, iLy, hy)
+        else:
+            dx = dxs[p]
+            dy = dys[p]
         r = math.sqrt(dx * dx + dy * dy)
         ir = 1.0 / r
         # (PAIR32: rounded to the stored type before they are differenced, config.py; with
