@@ -25,3 +25,10 @@ N_CTRL = 18
 # pairs or elements per block of passes 2, 4 and 7 (6 scratch rows of 4 KiB per chunk: they stay
 # in L1)
 KBLK = 512
+# padding of each scratch row, in entries: rows of exactly 4 KiB start at the same address
+# modulo 4096, and the CPU holds up a load that follows a store to another row at the same
+# offset until the store's address is known in full ("4K aliasing": the store-to-load check
+# compares the low 12 bits first).  The row functions load and store several scratch rows at
+# the same index.  Measured on the 40k elastic block (bench_ab.py, 9 rounds): serial 0.987,
+# 2 threads 0.975 of the unpadded step; bit-identical.
+KPAD = 16

@@ -25,7 +25,7 @@ _llvm.set_option("", "-vectorize-memory-check-threshold=256")
 from mcaframe.kernel.control import (  # noqa: E402,F401
     BONDED, C_ADH_INTER, C_ALLB, C_DRAG, C_EQH, C_LX, C_LY, C_NCH, C_NITER, C_NQUIET, C_PMOD, C_QKG,
     C_QKP, C_QKZ, C_QUIET, C_RAMP, C_SKIN2, C_STOP_BREAK, C_TVISC, DRIVEN, FACE, FIXED, KBLK,
-    UNBONDED,
+    KPAD, UNBONDED,
 )
 # the defaults of an elasticity law that is not given (the many-body law's Hooke increments,
 # seed eq. 4) and of a plasticity law's return map: the same functions the bundled laws call

@@ -137,8 +137,9 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
     # pair state's type, see PAIR32), one allocation per call (a call runs up to an output
     # row of steps); with an adhesion law, KR carries each half's mean-stress change released
     # in pass 4, which pass 5 books per element
-    KT = np.empty((nch, 6, KBLK))
-    KP = np.empty((nch, 5, KBLK), FP)
+    # (rows padded by KPAD: no 4K aliasing between them, see kernel/control.py)
+    KT = np.empty((nch, 6, KBLK + KPAD))
+    KP = np.empty((nch, 5, KBLK + KPAD), FP)
     KR = np.empty((2, P if ADH else 0))
     # quiet steps (QUIET in config.py): this call is all bonded and the laws' level Q > 0
     qlev = ctrl[C_QUIET]
