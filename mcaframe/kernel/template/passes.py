@@ -51,6 +51,7 @@ def kinematics(E, PI, PF, KT, KR, ctrl, nch):
     iLy = 1.0 / Ly1
     hx = 0.5 * Lx if Lx > 0.0 else math.inf
     hy = 0.5 * Ly if Ly > 0.0 else math.inf
+    periodic = Lx > 0.0 or Ly > 0.0
     for ch in loop(nch):
         lo, hi = _span(ch, P, nch)
         kt = KT[ch]
@@ -65,9 +66,15 @@ def kinematics(E, PI, PF, KT, KR, ctrl, nch):
                 if ADH:
                     KR[0, p] = 0.0
                     KR[1, p] = 0.0
-            nbad = _kinematics_rows(kt[0, :nk], kt[1, :nk], PF[PNX, b0:b1], PF[PNY, b0:b1],
-                                    PF[PDPHI, b0:b1], PF[PDR, b0:b1], PF[PRP, b0:b1],
-                                    kt[2, :nk], Lx1, Ly1, iLx, iLy, hx, hy)
+            if periodic:
+                nbad = _kinematics_rows_periodic(kt[0, :nk], kt[1, :nk], PF[PNX, b0:b1],
+                                                 PF[PNY, b0:b1], PF[PDPHI, b0:b1],
+                                                 PF[PDR, b0:b1], PF[PRP, b0:b1], kt[2, :nk],
+                                                 Lx1, Ly1, iLx, iLy, hx, hy)
+            else:
+                nbad = _kinematics_rows(kt[0, :nk], kt[1, :nk], PF[PNX, b0:b1], PF[PNY, b0:b1],
+                                        PF[PDPHI, b0:b1], PF[PDR, b0:b1], PF[PRP, b0:b1],
+                                        kt[2, :nk], Lx1, Ly1, iLx, iLy, hx, hy)
             if nbad > 0:
                 for q in range(nk):
                     q = _nonneg(q)

@@ -141,8 +141,9 @@ def _gather_forces(PF, off, adj, i):
 
 
 # ---- row functions (contiguous rows of a block, vectorised by LLVM) -----------------------------
-@nb.njit(**JIT)
-def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx, hy):
+@nb.njit(inline="always")
+def _kinematics_row_loop(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx, hy,
+                         periodic):
     """Pass 2 on contiguous rows (a chunk of pairs): from the pair vectors (dxs, dys) the new
     length rp, its change dr, the unit normal (nx_, ny_) and the axis rotation dphi from the old
     normal.  Branch-free, so that LLVM vectorises it: the small-angle series for
@@ -151,9 +152,6 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
     the cross product left in ``dxs`` and the dot product left in ``dots`` (both float64 rows,
     so float32 storage gets the same atan2 as before)."""
     bad = 0
-    # (without a period the pair vector as it is, which _min_image_sel returns too: a
-    # loop-invariant branch, see _element_rows)
-    periodic = hx < math.inf or hy < math.inf
     for p in range(dxs.shape[0]):
         if periodic:
             dx = _min_image_sel(dxs[p], Lx1, iLx, hx)
@@ -185,6 +183,27 @@ def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy,
     return bad
 
 
+# The row loops are compiled once for each value of their flags (constants at the call, so
+# LLVM drops the branch): a run-time flag inside the loop stayed in it, and LLVM's vectorised
+# loop then evaluated both sides for every row (the periodic image: a floor and selects per
+# coordinate; the 40k elastic block took 1.27x the step time with it).  Without a period the
+# pair vector is used as it is, which _min_image_sel returns too: bit-identical.
+@nb.njit(**JIT)
+def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx, hy):
+    """_kinematics_row_loop without a period (``hx = hy = inf``)."""
+    return _kinematics_row_loop(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx,
+                                hy, False)
+
+
+@nb.njit(**JIT)
+def _kinematics_rows_periodic(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx,
+                              hy):
+    """_kinematics_row_loop with the minimum image in x and y (a coordinate without a period
+    has ``h = inf``, whose image is the value itself)."""
+    return _kinematics_row_loop(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx,
+                                hy, True)
+
+
 @nb.njit(**JIT)
 def _bonded_rows(dsi, dsj, omi, omj, dr_, psa, pea, peb, prp, pdphi, pta, pvn, pvt, pnx, pny,
                  pfx, pfy, pma, pmb, ed, dt, k0, A0, c0, invR0, G0, R0, cvn0, cvt0, hS0, S0, el_p):
@@ -212,9 +231,9 @@ def _bonded_rows(dsi, dsj, omi, omj, dr_, psa, pea, peb, prp, pdphi, pta, pvn, p
                                                 qa, qb)
 
 
-@nb.njit(**JIT)
-def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_, th_, x0_, y0_,
-                  bc_, wi, we, wd, dt, drag, th_full, th_next, last, Lx, Ly, skin2, m, J, im, iJ):
+@nb.njit(inline="always")
+def _element_row_loop(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_, th_, x0_,
+                      y0_, bc_, wi, we, wd, sc, last, periodic):
     """Pass 7 on contiguous rows of elements of one material and size (UNIFORM: mass m,
     inertia J and their inverses): from the gathered pair forces (fx_, fy_, mz_), the
     trapezoidal work of the internal forces over the drift (into ``wi``; the prescribed
@@ -229,14 +248,12 @@ def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y
     rows; reading them back costs 2-3 % of the float64 step).  So float32 runs differ from the
     element loop's at float32 rounding, and so does a run split into calls differently (every
     call ends with a stored state); float64 runs are bit-identical."""
+    # (the scalars as one tuple: a call of more than 30 arguments is compiled by Python as a
+    # call with *args, which Numba cannot inline)
+    dt, drag, th_full, th_next, Lx, Ly, skin2, m, J, im, iJ = sc
     moved = 0
     Lx1 = Lx if Lx > 0.0 else 1.0
     Ly1 = Ly if Ly > 0.0 else 1.0
-    # without a period the skin test's displacement is the plain difference: a branch on this
-    # loop invariant, which LLVM takes out of the loop, instead of the periodic image's
-    # vectorised division, floor and selects for every element (measured: the pass-7 rows of
-    # the 40k block 14-17 -> 8.6 ns per element; the periodic runs keep _min_image_exact)
-    periodic = Lx > 0.0 or Ly > 0.0
     hdt = 0.5 * dt
     for q in range(fx_.shape[0]):
         fx = fx_[q]
@@ -288,6 +305,23 @@ def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y
                 ddy = y - y0_[q]
             moved += 1 if ddx * ddx + ddy * ddy > skin2 else 0
     return moved
+
+
+@nb.njit(**JIT)
+def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_, th_, x0_, y0_,
+                  bc_, wi, we, wd, dt, drag, th_full, th_next, last, Lx, Ly, skin2, m, J, im, iJ):
+    """_element_row_loop for this call's ``last`` and period, each compiled apart (see
+    _kinematics_rows): the last step of a call (no drift, no skin test), a step without a
+    period, a step with one."""
+    sc = (dt, drag, th_full, th_next, Lx, Ly, skin2, m, J, im, iJ)
+    if last:
+        return _element_row_loop(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_,
+                                 th_, x0_, y0_, bc_, wi, we, wd, sc, True, False)
+    if Lx > 0.0 or Ly > 0.0:
+        return _element_row_loop(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_,
+                                 th_, x0_, y0_, bc_, wi, we, wd, sc, False, True)
+    return _element_row_loop(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_,
+                             th_, x0_, y0_, bc_, wi, we, wd, sc, False, False)
 
 
 # >>> part footer
