@@ -177,6 +177,9 @@ def mca(a):
             line.append(f"{prec} {statistics.median(r):.3e} / {max(r):.3e} "
                         f"({statistics.median(r) / ref:.2f}x)")
         print("  ".join(line), flush=True)
+    if a.error_steps <= 0:
+        print("\n(--error-steps 0: no error table)")
+        return
     errs = {prec: _mca_block(3000, prec, False) for prec in precs}
     # the same states stepped by the general loops, whose arithmetic is float64 throughout:
     # what the storage alone costs

@@ -5,7 +5,7 @@
 Why the elastic block runs at 0.25-0.4x the bare 6-bond kernel (issue 19's target is 0.35x),
 measured rather than guessed: the development VM exposes no hardware counters, so each pass of
 the MCA step (the composed serial kernel's own pass functions, called on the live state of
-``bench_core``'s block) and each loop of the bare kernel is timed beside a *memory twin*: a
+``bench_core``'s block) is timed beside a *memory twin*: a
 loop that moves the same data the pass moves and does nothing else,
 
 * the same indirect loads (the pass's own index rows: the pair ends ``PI``, or the CSR
@@ -21,8 +21,9 @@ against the bare kernel.  The rows each twin moves are listed in ``TWINS`` and w
 step template (``mcaframe/kernel/template/passes.py``, ``rows.py``) for the all-bonded elastic
 block: uniform elements, equal halves (``EQUAL_HALVES``), pass 5 only at a call's end.
 
-Prints, per pass: the pass's time, its twin's, their ratio, and the bytes the twin streams per
-element (gathered values counted at 8 B each, write-only rows with the read a write-allocate
+The bare kernel (``bench_core.make_bare``, one fused function) is timed whole, beside the sum
+of the twins of its three loops.  Prints, per pass: the pass's time, its twin's, their ratio,
+and the bytes the twin streams per element (gathered values counted at 8 B each, write-only rows with the read a write-allocate
 cache adds).  Rounds are interleaved; medians.
 """
 from __future__ import annotations
@@ -112,49 +113,6 @@ def twin_csr(off, adj, signed, src, R, RW, W):
                     x |= src[2, p]
         x = _rows(b0, nk, x, R, RW, W)
     return x
-
-
-# ---- the bare kernel's loops, one function each (bench_core.make_bare, serial) -------------
-@nb.njit(fastmath=False, nogil=True)
-def bare_drift(dt, X, V, F, minv):
-    for i in range(X.shape[1]):
-        V[0, i] += 0.5 * dt * F[0, i] * minv[i]
-        V[1, i] += 0.5 * dt * F[1, i] * minv[i]
-        X[0, i] += dt * V[0, i]
-        X[1, i] += dt * V[1, i]
-
-
-@nb.njit(fastmath=False, nogil=True)
-def bare_pairs(X, pi, pj, r0, k, PFX, PFY):
-    for p in range(pi.shape[0]):
-        i = pi[p]
-        j = pj[p]
-        dx = X[0, j] - X[0, i]
-        dy = X[1, j] - X[1, i]
-        r = np.sqrt(dx * dx + dy * dy)
-        f = k * (r - r0[p]) / r
-        PFX[p] = f * dx
-        PFY[p] = f * dy
-
-
-@nb.njit(fastmath=False, nogil=True)
-def bare_gather(dt, F, V, minv, PFX, PFY, off, adj):
-    for i in range(F.shape[1]):
-        fx = 0.0
-        fy = 0.0
-        for q in range(off[i], off[i + 1]):
-            p = adj[q]
-            if p >= 0:
-                fx += PFX[p]
-                fy += PFY[p]
-            else:
-                p = -p - 1
-                fx -= PFX[p]
-                fy -= PFY[p]
-        F[0, i] = fx
-        F[1, i] = fy
-        V[0, i] += 0.5 * dt * fx * minv[i]
-        V[1, i] += 0.5 * dt * fy * minv[i]
 
 
 # ---- what each pass moves (read off the step template for the elastic block) --------------
@@ -289,11 +247,6 @@ def main(argv=None):
     for k, spec in TWINS.items():
         calls[("mca twin", k)] = make_twin(spec, s, rng)
     calls[("mca", "whole step (run_steps)")] = lambda: it.advance(WHOLE)
-    calls[("bare", "drift")] = lambda: bare_drift(bare.dt, bare.X, bare.V, bare.F, bare.minv)
-    calls[("bare", "pairs")] = lambda: bare_pairs(bare.X, bare.pi, bare.pj, bare.r0, bare.k,
-                                                  bare.PFX, bare.PFY)
-    calls[("bare", "gather, kick")] = lambda: bare_gather(bare.dt, bare.F, bare.V, bare.minv,
-                                                          bare.PFX, bare.PFY, bare.off, bare.adj)
     calls[("bare", "whole step")] = lambda: bare.advance(WHOLE)
     for k, spec in BARE_TWINS.items():
         calls[("bare twin", k)] = make_twin(spec, s, rng)
@@ -338,25 +291,26 @@ def main(argv=None):
     row("3 mean stress (2 sweeps)", med[("mca", "3 mean stress, sweeps 0 + 1")], t3, b3, "mca")
     for k in ("4 pair update", "7 gather, kick, drift"):
         row(k, med[("mca", k)], med[("mca twin", k)], twin_bytes(TWINS[k], N, P, n_entries), "mca")
-    print("bare 6-bond kernel (bench_core)")
+    print("bare 6-bond kernel (bench_core; one fused function: its loops are timed together,"
+          " as the whole step)")
     for k in BARE_TWINS:
-        row(k, med[("bare", k)], med[("bare twin", k)], twin_bytes(BARE_TWINS[k], N, P, n_entries),
-            "bare")
+        row(k, None, med[("bare twin", k)], twin_bytes(BARE_TWINS[k], N, P, n_entries), "bare")
     m_sum, m_twin, m_bytes = tot["mca"]
-    b_sum, b_twin, b_bytes = tot["bare"]
+    _, b_twin, b_bytes = tot["bare"]
     m_step = med[("mca", "whole step (run_steps)")]
     b_step = med[("bare", "whole step")]
+    b_sum = b_step
     print(f"\n{'':32s} {'passes':>9s} {'twins':>9s} {'step':>9s} {'B/elt':>8s}")
     print(f"{'MCA elastic':32s} {m_sum:6.0f} us {m_twin:6.0f} us {m_step:6.0f} us {m_bytes:8.0f}")
     print(f"{'bare':32s} {b_sum:6.0f} us {b_twin:6.0f} us {b_step:6.0f} us {b_bytes:8.0f}")
     print(f"  ns per element-step: MCA {us_per_el(m_step):.1f}, bare {us_per_el(b_step):.1f}")
     print("\nelastic / bare, per element-step (issue 19's target: >= 0.35):")
     print(f"  measured, whole steps                      {b_step / m_step:.3f}")
-    print(f"  measured, sum of the passes                {b_sum / m_sum:.3f}")
+    print(f"  measured, bare step / sum of the MCA passes {b_step / m_sum:.3f}")
     print(f"  the twins' (memory traffic only)           {b_twin / m_twin:.3f}")
     print(f"  bytes moved (bare / MCA)                   {b_bytes / m_bytes:.3f}")
-    print(f"  the MCA passes take {m_sum / m_twin:.2f}x their twins; the bare loops "
-          f"{b_sum / b_twin:.2f}x theirs")
+    print(f"  the MCA passes take {m_sum / m_twin:.2f}x their twins; the bare step "
+          f"{b_step / b_twin:.2f}x its twins")
 
 
 if __name__ == "__main__":
