@@ -450,6 +450,19 @@ def main(argv=None):
     for a, b, text, tgt in lines:
         vals = "   ".join(f"{p}: {ratio(a, b, p):6.2f}" for p in pars)
         print(f"  {text:52} {vals}   {('[' + tgt + ']') if tgt else ''}")
+    # the same ratios paired within each round (both timings of a round lie seconds apart, so a
+    # drift of the machine's speed between rounds cancels; on this VM the bare kernel's rounds
+    # alone spread 25-40 M element-steps/s)
+    pairs_ = [("mca_elastic", "bare", "elastic block / bare kernel"),
+              ("mca_elastic", "mca_all", "cost of all families on (none acting) / elastic")]
+    if all((a, p) in res and (b, p) in res for a, b, _ in pairs_ for p in pars):
+        print("  per-round ratios, median [min-max] over the rounds:")
+        for a, b, text in pairs_:
+            cells = []
+            for p in pars:
+                rr = [x / y for x, y in zip(res[(a, p)], res[(b, p)])]
+                cells.append(f"{p}: {statistics.median(rr):.2f} [{min(rr):.2f}-{max(rr):.2f}]")
+            print(f"    {text:50} " + "   ".join(cells))
     if len(pars) > 1:
         print(f"  speed-up of {pars[1]} over {pars[0]} ranks/threads: " + ", ".join(
             f"{kind} {med[(kind, pars[1])] / med[(kind, pars[0])]:.2f}"
