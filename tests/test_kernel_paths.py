@@ -15,7 +15,7 @@ from mcaframe import layout as L
 from mcaframe.kernel import C_ALLB
 from mcaframe.system import Material
 
-from conftest import STEEL
+from conftest import D, STEEL
 
 LAWS = {
     "plasticity": {"law": "wilkins", "yield_stress": 150e6, "hardening_modulus": 2e9},
@@ -139,3 +139,44 @@ def test_a_law_that_never_acts_changes_nothing(make_periodic_strip, make_integra
         np.testing.assert_allclose(a.E[f], b.E[f], rtol=0, atol=1e-9 * a.E[L.ESEQ].max())
     for f in (L.PSA, L.PSB, L.PTA, L.PTB):
         np.testing.assert_allclose(a.PF[f], b.PF[f], rtol=0, atol=1e-9 * smax)
+
+
+def _wide_period_pair(make_integrator, laws, period):
+    """The same free block twice: without a period, and inside a period ``period`` times its
+    width in x and y (the block lies in [0, W) x [0, H), so wrapping moves nothing)."""
+    from mcaframe.lattice import Rectangle, hex_points
+    from mcaframe.system import System
+
+    from conftest import scene_from_points
+    pts = hex_points(Rectangle(0.0, 14 * D, 0.0, 12 * D), D) + 0.5 * D
+    w = 15 * D * period
+    out = []
+    for box in ((0.0, 0.0), (w, w)):
+        s = System(scene_from_points(pts, box=box), plane="strain")
+        x, y = s.E[L.EX], s.E[L.EY]
+        s.E[L.EVX] = 3.0 * np.sin(2 * np.pi * y / (12 * D))
+        s.E[L.EVY] = 3.0 * np.sin(2 * np.pi * x / (14 * D))
+        out.append((s, make_integrator(s, laws, damping=0.05)))
+    return out
+
+
+def test_a_period_far_wider_than_the_body_changes_nothing(make_integrator):
+    """Passes 2 and 7 run their row loops compiled apart for a block with a period and one
+    without (``_kinematics_rows_periodic`` / ``_kinematics_rows``, ``_element_row_loop``'s
+    flags; kernel/template/rows.py).  A period a thousand times wider than the block images no
+    pair vector and no displacement, so the two runs are the same physics and must agree bit for
+    bit: with the elastic laws (the all-bonded rows) and with plasticity, fracture and friction
+    (the general pair loops), over calls of several steps and a call's last step."""
+    for laws in ({}, LAWS):
+        (a, ia), (b, ib) = _wide_period_pair(make_integrator, laws, 1000.0)
+        assert a.box == (0.0, 0.0) and b.box[0] > 0.0
+        x_start = a.E[L.EX].copy()
+        for n in (37, 1, 60):
+            ia.advance(n)
+            ib.advance(n)
+        assert np.array_equal(a.E, b.E), laws
+        assert np.array_equal(a.PF, b.PF), laws
+        assert np.array_equal(a.PI, b.PI), laws
+        # it moved and is stressed: the comparison is not of two resting states
+        assert np.abs(a.E[L.EX] - x_start).max() > 1e-3 * D
+        assert np.abs(a.PF[L.PSA]).max() > 1e5
