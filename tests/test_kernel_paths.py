@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from mcaframe import layout as L
-from mcaframe.kernel import C_ALLB
+from mcaframe.kernel import C_ALLB, C_LX
 from mcaframe.system import Material
 
 from conftest import D, STEEL
@@ -141,42 +141,68 @@ def test_a_law_that_never_acts_changes_nothing(make_periodic_strip, make_integra
         np.testing.assert_allclose(a.PF[f], b.PF[f], rtol=0, atol=1e-9 * smax)
 
 
-def _wide_period_pair(make_integrator, laws, period):
-    """The same free block twice: without a period, and inside a period ``period`` times its
-    width in x and y (the block lies in [0, W) x [0, H), so wrapping moves nothing)."""
+def _wide_period_run(make_integrator, laws, box, calls, pair_dtype=np.float64):
+    """A free block (in [0, W) x [0, H), so that a wide period wraps nothing) in a small
+    velocity field plus a rigid translation that carries it 0.3 d in 98 steps, so that the
+    skin test of pass 7 fires and the neighbour list is rebuilt; run in ``calls``.  Returns the system, the integrator and the number of rebuilds."""
     from mcaframe.lattice import Rectangle, hex_points
     from mcaframe.system import System
 
     from conftest import scene_from_points
     pts = hex_points(Rectangle(0.0, 14 * D, 0.0, 12 * D), D) + 0.5 * D
-    w = 15 * D * period
-    out = []
-    for box in ((0.0, 0.0), (w, w)):
-        s = System(scene_from_points(pts, box=box), plane="strain")
-        x, y = s.E[L.EX], s.E[L.EY]
-        s.E[L.EVX] = 3.0 * np.sin(2 * np.pi * y / (12 * D))
-        s.E[L.EVY] = 3.0 * np.sin(2 * np.pi * x / (14 * D))
-        out.append((s, make_integrator(s, laws, damping=0.05)))
-    return out
+    s = System(scene_from_points(pts, box=box), plane="strain", pair_dtype=pair_dtype)
+    it = make_integrator(s, laws, damping=0.05)
+    x, y = s.E[L.EX], s.E[L.EY]
+    s.E[L.EVX] = 3.0 * np.sin(2 * np.pi * y / (12 * D)) + 0.3 * D / (98 * it.dt)
+    s.E[L.EVY] = 3.0 * np.sin(2 * np.pi * x / (14 * D))
+    rebuilds = []
+    rebuild = s.rebuild
+    s.rebuild = lambda: (rebuilds.append(it.step), rebuild())[1]
+    x_start = s.E[L.EX].copy()
+    for n in calls:
+        it.advance(n)
+    # it moved and is stressed: the comparisons are not of resting states
+    assert np.abs(s.E[L.EX] - x_start).max() > 0.2 * D
+    assert np.abs(s.PF[L.PSA]).max() > 1e5
+    return s, it, len(rebuilds)
+
+
+def _same_state(a, ia, b, ib, what):
+    for name in ("E", "PF", "PI"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), (what, name)
+    # the energy terms, which pass 7's rows compute (work, drag) and pass 4's sum
+    assert np.array_equal(ia.acc, ib.acc), what
 
 
 def test_a_period_far_wider_than_the_body_changes_nothing(make_integrator):
     """Passes 2 and 7 run their row loops compiled apart for a block with a period and one
-    without (``_kinematics_rows_periodic`` / ``_kinematics_rows``, ``_element_row_loop``'s
-    flags; kernel/template/rows.py).  A period a thousand times wider than the block images no
-    pair vector and no displacement, so the two runs are the same physics and must agree bit for
-    bit: with the elastic laws (the all-bonded rows) and with plasticity, fracture and friction
-    (the general pair loops), over calls of several steps and a call's last step."""
+    without (``_kinematics_rows_periodic`` / ``_kinematics_rows``, and ``_element_row_loop``
+    for a call's last step, a step without a period, a step with one; kernel/template/rows.py).
+    A period a thousand times wider than the block images no pair vector and no displacement,
+    so the runs are the same physics and must agree bit for bit, state and energy terms, with
+    the elastic laws (the all-bonded rows) and with plasticity, fracture and friction (the
+    general pair loops), through neighbour rebuilds.  The same run in one call, whose steps
+    take the drift variant where the split run's take the last-step one, must agree too (float64
+    runs are independent of how they are split into calls)."""
+    wide = (15000 * D, 15000 * D)
     for laws in ({}, LAWS):
-        (a, ia), (b, ib) = _wide_period_pair(make_integrator, laws, 1000.0)
-        assert a.box == (0.0, 0.0) and b.box[0] > 0.0
-        x_start = a.E[L.EX].copy()
-        for n in (37, 1, 60):
-            ia.advance(n)
-            ib.advance(n)
-        assert np.array_equal(a.E, b.E), laws
-        assert np.array_equal(a.PF, b.PF), laws
-        assert np.array_equal(a.PI, b.PI), laws
-        # it moved and is stressed: the comparison is not of two resting states
-        assert np.abs(a.E[L.EX] - x_start).max() > 1e-3 * D
-        assert np.abs(a.PF[L.PSA]).max() > 1e5
+        a, ia, na = _wide_period_run(make_integrator, laws, (0.0, 0.0), (37, 1, 60))
+        b, ib, nb_ = _wide_period_run(make_integrator, laws, wide, (37, 1, 60))
+        c, ic, _ = _wide_period_run(make_integrator, laws, (0.0, 0.0), (98,))
+        # the variants the test is about are the ones that ran
+        assert ia.ctrl[C_LX] == 0.0 < ib.ctrl[C_LX] and ia.uniform and ib.uniform
+        if not laws:
+            assert ia.ctrl[C_ALLB] == 1.0 == ib.ctrl[C_ALLB]
+        assert na == nb_ >= 1, (na, nb_)
+        _same_state(a, ia, b, ib, ("period", laws))
+        _same_state(a, ia, c, ic, ("calls", laws))
+
+
+def test_a_wide_period_changes_nothing_with_float32_pairs(make_integrator):
+    """The same with float32 pair state (``run.precision = "mixed"``, PAIR32 rows)."""
+    a, ia, na = _wide_period_run(make_integrator, {}, (0.0, 0.0), (37, 1, 60), np.float32)
+    b, ib, nb_ = _wide_period_run(make_integrator, {}, (15000 * D, 15000 * D), (37, 1, 60),
+                                  np.float32)
+    assert a.PF.dtype == np.float32 and ia.ctrl[C_LX] == 0.0 < ib.ctrl[C_LX]
+    assert na == nb_ >= 1
+    _same_state(a, ia, b, ib, "float32 pairs")
