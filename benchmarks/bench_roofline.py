@@ -13,7 +13,9 @@ loop that moves the same data the pass moves and does nothing else,
 * the same number of contiguous rows of the same length read, read and written, and written
   only, in blocks of ``KBLK`` like the passes' row functions,
 
-on arrays of the state's shapes (the twins write into their own copies, not the state).  A pass
+on arrays of the state's shapes (the twins write into their own copies, not the state; the
+passes themselves run on the live state and change it: a timing of the same operations on
+slightly different numbers).  A pass
 that takes about its twin's time is bound by its memory traffic; the sum of the twins is then
 the cost of the step's data at this machine's bandwidth, and the ratio of the bare kernel's
 twins to the MCA step's twins is what a memory-bound kernel of this data layout can reach
@@ -94,7 +96,7 @@ def twin_ends(idx, src, R, RW, W):
 def twin_csr(off, adj, signed, src, R, RW, W):
     """An element pass: every source row gathered at each CSR entry of every element (``adj``
     a row of pair entries; ``signed``: -p-1 names pair p from its second element), then the
-    rows; 1 to 3 source rows)."""
+    rows; 1 to 3 source rows, or 4 of which rows 2 and 3 are read by the entry's side)."""
     n = off.shape[0] - 1
     ns = src.shape[0]
     x = 0
@@ -103,14 +105,18 @@ def twin_csr(off, adj, signed, src, R, RW, W):
         for q in range(nk):
             i = nb.uint64(b0 + q)
             for k in range(nb.uint64(off[i]), nb.uint64(off[i + 1])):
-                p = adj[k]
-                # (branch-free: ~p = -p - 1 where p < 0)
-                p = nb.uint64(p ^ (p >> 31)) if signed else nb.uint64(p)
+                e = adj[k]
+                # (branch-free: ~e = -e - 1 where e < 0)
+                p = nb.uint64(e ^ (e >> 31)) if signed else nb.uint64(e)
                 x |= src[0, p]
                 if ns > 1:
                     x |= src[1, p]
-                if ns > 2:
+                if ns == 3:
                     x |= src[2, p]
+                elif ns == 4:
+                    # rows 2 and 3 read by the entry's side, as pass 7 reads the torque rows
+                    # PMA (first element) or PMB (second)
+                    x |= src[2 + (e < 0), p]
         x = _rows(b0, nk, x, R, RW, W)
     return x
 
@@ -118,7 +124,7 @@ def twin_csr(off, adj, signed, src, R, RW, W):
 # ---- what each pass moves (read off the step template for the elastic block) --------------
 # kind: "ends" (pair pass: gathers at both pair ends) or "csr" (element pass: gathers over the
 # CSR entries; adj row 0 = signed pair entries, row 1 = neighbour elements); n: "P" or "N";
-# gathered source rows; R, RW, W: numbers of rows read, read and written, written only.
+# gathered source rows; R, RW, W: numbers of 8-byte rows read, read and written, written only.
 TWINS = {
     # kinematics: positions at both ends; normals and length updated; dr, dphi written
     "2 kinematics": dict(kind="ends", n="P", src=2, R=0, RW=3, W=2),
@@ -131,9 +137,11 @@ TWINS = {
     # written
     "4 pair update": dict(kind="ends", n="P", src=2, R=5, RW=6, W=4),
     # gather and kick (_element_rows, with the next step's drift): force and torque rows at
-    # each entry; prescribed velocities and the skin's reference position read; velocities,
-    # spin, old forces and torque, position and angle updated
-    "7 gather, kick, drift": dict(kind="csr", adj=0, n="N", src=3, R=4, RW=9, W=0),
+    # each entry (fx, fy, and m_a or m_b by the entry's side: 4 rows streamed, 3 values read);
+    # prescribed velocities and the skin's reference position read, and the int32 boundary
+    # mask (streamed by the twin as an 8-byte row: 4 B per element more than the pass);
+    # velocities, spin, old forces and torque, position and angle updated
+    "7 gather, kick, drift": dict(kind="csr", adj=0, n="N", src=4, R=5, RW=9, W=0),
 }
 BARE_TWINS = {
     "drift": dict(kind="rows", n="N", R=3, RW=4, W=0),
@@ -151,7 +159,9 @@ def twin_bytes(spec, n_el, n_pairs, n_entries):
     if spec["kind"] == "ends":
         gath = spec["src"] * 2 * 8 * n + 2 * 4 * n
     elif spec["kind"] == "csr":
-        gath = spec["src"] * 8 * n_entries + 4 * n_entries + 8 * (n_el + 1)
+        # (values read per entry: 3 of 4 rows when two are read by side)
+        vals = 3 if spec["src"] == 4 else spec["src"]
+        gath = vals * 8 * n_entries + 4 * n_entries + 8 * (n_el + 1)
     else:
         gath = 0
     return (rows + gath) / n_el

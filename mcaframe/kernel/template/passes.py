@@ -39,9 +39,10 @@ def drift(E, EI, ctrl, dt, th_half, nch):
 def kinematics(E, PI, PF, KT, KR, ctrl, nch):
     """Pass 2: pair length change dr and axis rotation dphi (minimum image in x, y).  Per
     block of a chunk: the pair vectors (the indirect loads), then the arithmetic over
-    contiguous rows in _kinematics_rows, which LLVM vectorises (it does not vectorise a loop
-    that has both); pairs that rotated by more than the small-angle series covers get atan2
-    after it (its periodic images are branch-free, see _min_image_sel)."""
+    contiguous rows in _kinematics_rows_free (_kinematics_rows_periodic with a period), which
+    LLVM vectorises (it does not vectorise a loop that has both); pairs that rotated by more
+    than the small-angle series covers get atan2 after it (its periodic images are branch-free,
+    see _min_image_sel)."""
     P = PF.shape[1]
     Lx = ctrl[C_LX]
     Ly = ctrl[C_LY]
@@ -72,9 +73,10 @@ def kinematics(E, PI, PF, KT, KR, ctrl, nch):
                                                  PF[PDR, b0:b1], PF[PRP, b0:b1], kt[2, :nk],
                                                  Lx1, Ly1, iLx, iLy, hx, hy)
             else:
-                nbad = _kinematics_rows(kt[0, :nk], kt[1, :nk], PF[PNX, b0:b1], PF[PNY, b0:b1],
-                                        PF[PDPHI, b0:b1], PF[PDR, b0:b1], PF[PRP, b0:b1],
-                                        kt[2, :nk], Lx1, Ly1, iLx, iLy, hx, hy)
+                nbad = _kinematics_rows_free(kt[0, :nk], kt[1, :nk], PF[PNX, b0:b1],
+                                             PF[PNY, b0:b1], PF[PDPHI, b0:b1], PF[PDR, b0:b1],
+                                             PF[PRP, b0:b1], kt[2, :nk], Lx1, Ly1, iLx, iLy, hx,
+                                             hy)
             if nbad > 0:
                 for q in range(nk):
                     q = _nonneg(q)

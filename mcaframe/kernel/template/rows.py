@@ -184,13 +184,17 @@ def _kinematics_row_loop(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, 
 
 
 # The row loops are compiled once for each value of their flags (constants at the call, so
-# LLVM drops the branch): a run-time flag inside the loop stayed in it, and LLVM's vectorised
-# loop then evaluated both sides for every row (the periodic image: a floor and selects per
-# coordinate; the 40k elastic block took 1.27x the step time with it).  Without a period the
-# pair vector is used as it is, which _min_image_sel returns too: bit-identical.
+# LLVM drops the branch).  Written as selects, the periodic image was computed for every row
+# (a floor and selects per coordinate) even without a period: skipping it there made the 40k
+# elastic block's step 0.79x serial.  A run-time branch on the flag was not enough in pass 7,
+# whose large loop LLVM did not unswitch (driven alone: 536 us against 333 us with the flag a
+# constant).  Without a period the pair vector is used as it is, which _min_image_sel returns
+# too: bit-identical.
 @nb.njit(**JIT)
-def _kinematics_rows(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx, hy):
-    """_kinematics_row_loop without a period (``hx = hy = inf``)."""
+def _kinematics_rows_free(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx,
+                          hy):
+    """_kinematics_row_loop without a period (``hx = hy = inf``; the period arguments are not
+    read)."""
     return _kinematics_row_loop(dxs, dys, nx_, ny_, dphi, dr, rp, dots, Lx1, Ly1, iLx, iLy, hx,
                                 hy, False)
 
@@ -311,7 +315,7 @@ def _element_row_loop(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x
 def _element_rows(fx_, fy_, mz_, vx_, vy_, om_, efx, efy, emz, bcvx, bcvy, x_, y_, th_, x0_, y0_,
                   bc_, wi, we, wd, dt, drag, th_full, th_next, last, Lx, Ly, skin2, m, J, im, iJ):
     """_element_row_loop for this call's ``last`` and period, each compiled apart (see
-    _kinematics_rows): the last step of a call (no drift, no skin test), a step without a
+    _kinematics_rows_free): the last step of a call (no drift, no skin test), a step without a
     period, a step with one."""
     sc = (dt, drag, th_full, th_next, Lx, Ly, skin2, m, J, im, iJ)
     if last:
