@@ -49,11 +49,15 @@ def summarize(recipe, scene, integ, opts: dict, nsteps: int, result, folder, *, 
             summary["regime_note"] = (f"from a run that ended '{status}' at step {integ.step} of "
                                       f"{nsteps}: the pass is not complete")
     if opts.get("precision", "float64") != "float64":
-        # what the energy balance does not see: rates below a float32 length's resolution
+        # what the energy balance does not see: rates below a float32 length's resolution (the
+        # spacing of float32 numbers at this run's element size)
+        d = float(integ.sys.d)
+        res = float(np.spacing(np.float32(d)))
         warnings.append(f"run.precision = {opts['precision']!r}: the pair state is float32 and "
-                        "resolves a pair length to 6e-8 of it (1.8e-12 m at d = 25 um); a step's "
-                        "length change below that, as in small waves, is rounding, and so is the "
-                        "pair dashpot's stress from it (README, 'float32')")
+                        f"resolves a pair length to {res / d:.1e} of it ({res:.2g} m at "
+                        f"d = {d:.3g} m); a step's length change below that, as in small waves, "
+                        "is rounding, and so is the pair dashpot's stress from it "
+                        "(README, 'float32')")
     summary["energy"] = integ.energies()
     chk = energy_check(summary["energy"])
     summary["energy_residual"] = chk

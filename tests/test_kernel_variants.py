@@ -286,3 +286,28 @@ def test_recipe_key_precision(precision, e_type, p_type, tmp_path):
     np.testing.assert_array_equal(again.sys.E, s.E)
     with pytest.raises(UserError, match="run.precision.*float64.*mixed.*float32"):
         load_recipe(recipe, ['run.precision="float16"']).run_options()
+
+
+def test_float32_pair_runs_state_their_length_resolution(tmp_path):
+    """A run with float32 pair state says in summary.json what its energy balance cannot see:
+    the spacing of float32 numbers at *its* element size (here 40 um, not the default 25 um),
+    computed here independently with numpy; a float64 run says nothing of it."""
+    import json
+    from pathlib import Path
+
+    from mcaframe.cli import main
+    tension = str(Path(__file__).resolve().parents[1] / "recipes" / "uniaxial_tension.toml")
+    short = ["--set", "scene.strain=0.001", "--set", "run.parallel=false", "--set",
+             "scene.columns=16", "--set", "scene.rows=8", "--set", 'scene.element_size="40 um"',
+             "-q"]
+    out = {}
+    for prec in ("mixed", "float64"):
+        assert main(["run", tension, "--out", str(tmp_path / prec), *short, "--set",
+                     f'run.precision="{prec}"']) == 0
+        out[prec] = json.loads((tmp_path / prec / "summary.json").read_text())
+    d = 40e-6
+    res = float(np.spacing(np.float32(d)))
+    said = [w for w in out["mixed"]["warnings"] if "run.precision" in w]
+    assert len(said) == 1, out["mixed"]["warnings"]
+    assert f"{res:.2g} m" in said[0] and f"{res / d:.1e}" in said[0], said[0]
+    assert not any("run.precision" in w for w in out["float64"].get("warnings", []))
