@@ -214,7 +214,7 @@ def mca_passes(it):
         "2 kinematics": lambda: g["kinematics"](s.E, s.PI, s.PF, KT, KR, ctrl, 1),
         # (both sweeps in one call: the pass's own loop; its twin is the sum of the two)
         "3 mean stress, sweeps 0 + 1": lambda: ms(s.E, s.EI, s.PF, s.PI, s.MAT, s.off, s.adj,
-                                                 ctrl, dt, 1, allb),
+                                                 s.ell, ctrl, dt, 1, allb),
         "4 pair update": lambda: g["pair_update"](s.E, s.EI, s.PF, s.PI, s.MAT, KP, KR, QM, ctrl,
                                                   el_p, ad_p, fc_p, s.PS, dt, 1, allb, False),
         "7 gather, kick, drift": lambda: g["gather_kick"](s.E, s.EI, s.PF, s.MAT, s.off, s.adj,

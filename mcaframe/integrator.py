@@ -161,8 +161,8 @@ class Integrator:
             nb0 = self.acc[L.ABROKEN]
             self._set_all_bonded()
             self._set_quiet()
-            done = self.kernel(left, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
-                               self.ctrl, *self.model.param_arrays(), s.ES, s.PS,
+            done = self.kernel(left, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj,
+                               s.ell, s.MAT, self.ctrl, *self.model.param_arrays(), s.ES, s.PS,
                                self.acc)
             self.step += done
             self.t = self.step * self.dt
@@ -232,7 +232,7 @@ class Integrator:
         self._set_all_bonded()
         self._set_quiet()
         t0 = _time.perf_counter()
-        self.kernel(0, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.MAT,
+        self.kernel(0, self.dt, self.step, s.E, s.EI, s.PF, s.PI, s.off, s.adj, s.ell, s.MAT,
                     self.ctrl, *self.model.param_arrays(), s.ES, s.PS,
                     self.acc)
         return _time.perf_counter() - t0

@@ -99,3 +99,31 @@ def build_csr(n, pi, pj):
         adj[1, fill[b]] = a
         fill[b] += 1
     return off, adj
+
+
+@nb.njit(cache=True)
+def build_ell(off, adj, nc):
+    """The CSR adjacency of the elements with exactly ``nc`` entries (the interior of a
+    close-packed body) as fixed-width rows (the ELLPACK layout), element-major:
+    ``ell[0, i, k]`` the pair of element i's k-th CSR entry (its sign dropped) and
+    ``ell[1, i, k]`` the element at its other end, in CSR order.  The mean-stress pass reads
+    an interior element's ``nc`` entries as one contiguous row of a constant length, without
+    the sign decoding of the CSR: measured on the 40k elastic block, the pass (two sweeps) in
+    0.8x its time from the CSR, serial, bit-identical.  (The same rows in the force gather of
+    pass 7 made that pass 1.3x slower, so it keeps the CSR.)  An element with fewer or more
+    entries gets pair 0 and itself, valid indices the pass never reads (it takes those
+    elements from the CSR).  48 bytes per element."""
+    n = off.shape[0] - 1
+    ell = np.empty((2, n, nc), np.int32)
+    for i in range(n):
+        k0 = off[i]
+        full = off[i + 1] - k0 == nc
+        for k in range(nc):
+            if full:
+                p = adj[0, k0 + k]
+                ell[0, i, k] = p if p >= 0 else -p - 1
+                ell[1, i, k] = adj[1, k0 + k]
+            else:
+                ell[0, i, k] = 0
+                ell[1, i, k] = i
+    return ell

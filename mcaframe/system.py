@@ -13,7 +13,7 @@ import numpy as np
 
 from . import layout as L
 from .lattice import cell_area, face_area
-from .neighbours import build_csr, find_pairs
+from .neighbours import build_csr, build_ell, find_pairs
 
 
 @dataclass
@@ -191,6 +191,8 @@ class System:
 
     def _csr(self):
         self.off, self.adj = build_csr(self.n, self.PI[L.QI].copy(), self.PI[L.QJ].copy())
+        # (the interior elements' entries as fixed-width rows, for the mean-stress pass)
+        self.ell = build_ell(self.off, self.adj, L.NC)
         # every change of the pair list passes here (first search, rebuild, checkpoint): its
         # count keys what is derived from the topology (Integrator._set_quiet's factors)
         self.topology = getattr(self, "topology", 0) + 1

@@ -206,3 +206,47 @@ def test_a_wide_period_changes_nothing_with_float32_pairs(make_integrator):
     assert a.PF.dtype == np.float32 and ia.ctrl[C_LX] == 0.0 < ib.ctrl[C_LX]
     assert na == nb_ >= 1
     _same_state(a, ia, b, ib, "float32 pairs")
+
+
+def test_fixed_width_rows_hold_the_csr_of_every_interior_element(make_block):
+    """neighbours.build_ell: an element with NC CSR entries has its pairs (sign dropped) and
+    neighbours in CSR order; any other element has pair 0 and itself."""
+    s = make_block(9, 7)
+    deg = np.diff(s.off)
+    assert (deg == L.NC).any() and (deg != L.NC).any()      # interior and surface
+    for i in range(s.n):
+        k0, k1 = s.off[i], s.off[i + 1]
+        if k1 - k0 == L.NC:
+            p = s.adj[0, k0:k1]
+            np.testing.assert_array_equal(s.ell[0, i], np.where(p >= 0, p, -p - 1))
+            np.testing.assert_array_equal(s.ell[1, i], s.adj[1, k0:k1])
+            # the pair joins i and that neighbour
+            ends = np.sort(s.PI[[L.QI, L.QJ]][:, s.ell[0, i]], axis=0)
+            np.testing.assert_array_equal(ends, np.sort(np.vstack([np.full(L.NC, i),
+                                                                   s.ell[1, i]]), axis=0))
+        else:
+            assert (s.ell[0, i] == 0).all() and (s.ell[1, i] == i).all()
+
+
+def test_mean_stress_from_fixed_width_rows_equals_the_csr_loop(make_block, make_integrator):
+    """The all-bonded mean-stress pass reads interior elements from ``ell``; told the pairs are
+    not all bonded, it takes every element from the CSR with a contact check per pair.  On an
+    all-bonded, deformed block (interior and surface elements) the two give the same bits."""
+    s = make_block(14, 11)
+    rng = np.random.default_rng(3)
+    s.E[L.EVX] = 0.5 * rng.standard_normal(s.n)
+    s.E[L.EVY] = 0.5 * rng.standard_normal(s.n)
+    it = make_integrator(s, {})
+    it.advance(40)
+    g = it.kernel.py_func.__globals__
+    it._set_all_bonded()
+    it._set_quiet()
+    assert it.ctrl[C_ALLB] == 1.0 and g["FASTP"] and g["UNIFORM"]
+    out = []
+    for allb in (True, False):
+        E = s.E.copy()
+        g["mean_stress"](E, s.EI, s.PF, s.PI, s.MAT, s.off, s.adj, s.ell, it.ctrl, it.dt, 1,
+                         allb)
+        out.append(E[[L.EDSM, L.ESZZ]])
+    assert np.abs(out[0][0]).max() > 0.0                       # the pass did something
+    np.testing.assert_array_equal(out[0], out[1])

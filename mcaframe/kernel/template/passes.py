@@ -85,10 +85,12 @@ def kinematics(E, PI, PF, KT, KR, ctrl, nch):
 
 
 @nb.njit(parallel=PARALLEL, **JIT)
-def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
+def mean_stress(E, EI, PF, PI, MAT, off, adj, ell, ctrl, dt, nch, allb):
     """Pass 3: the mean-stress increment dsm_i of every element (block Jacobi, warm start): a
     predictor that assumes the neighbours' increments equal the element's own, then
-    ``n_iter - 1`` corrector sweeps."""
+    ``n_iter - 1`` corrector sweeps.  An all-bonded interior element (NC entries) reads its
+    pairs and neighbours from the fixed-width rows ``ell`` (neighbours.build_ell: the CSR's
+    entries in the CSR's order, so the same sums in the same order as from the CSR)."""
     N = E.shape[1]
     n_iter = max(int(ctrl[C_NITER]), 1)
     G0, A0, R0, c0, k0, invR0, inv2G0, kd0, w0, iw0 = _consts(E, PF, MAT, ctrl, dt)[:10]
@@ -111,12 +113,13 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                     # (two loops, not one with both branches: -11 % for the pass)
                     k0_ = _u(off[i])
                     # all bonded and all NC neighbours (an interior element): loops of a
-                    # constant trip count, which LLVM unrolls (the same sums in the same order)
+                    # constant trip count over one contiguous row of ell, which LLVM unrolls
+                    # (the body here, not in an inlined function: passing the state arrays
+                    # to one per element cost 40 ns an element)
                     full = FASTP and allb and _u(off[i + 1]) - k0_ == NC
                     if it != 1 and full:
                         for k in range(NC):
-                            p, side = _adjacent(adj, k0_ + k)
-                            qdr += PF[PDR, p]
+                            qdr += PF[PDR, _u(ell[0, i, k])]
                         nb_ = NC
                     elif it != 1:
                         # (sweep 1 takes q from the predictor, below)
@@ -133,7 +136,7 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, allb):
                             nb_ += 1
                     if it > 0 and full:
                         for k in range(NC):
-                            ssrc += E[src, _u(adj[1, k0_ + k])]
+                            ssrc += E[src, _u(ell[1, i, k])]
                         if it == 1:
                             nb_ += NC
                     elif it > 0:

@@ -115,12 +115,14 @@ def _quiet_bound(E, QM, ctrl):
 
 
 @nb.njit(**JIT)
-def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p, fr_p, ad_p,
-              fc_p, ES, PS, acc):
+def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, ell, MAT, ctrl, el_p, pl_p, fr_p,
+              ad_p, fc_p, ES, PS, acc):
     """Advance up to ``nsteps`` steps; return the number done (stops early when an element
     moved more than half the Verlet skin since the last neighbour rebuild, or a bond broke
     and ``ctrl`` asks for event frames).  ``el_p ... fc_p``: the laws' parameter arrays;
-    ``ES``, ``PS``: the law state per element and per pair (rows, see Model.state_layout)."""
+    ``ES``, ``PS``: the law state per element and per pair (rows, see Model.state_layout);
+    ``off``, ``adj``: the CSR adjacency, ``ell`` its interior as fixed-width rows
+    (neighbours.build_ell)."""
     N = E.shape[1]
     P = PF.shape[1]
     tr = ctrl[C_RAMP]
@@ -158,7 +160,7 @@ def run_steps(nsteps, dt, step0, E, EI, PF, PI, off, adj, MAT, ctrl, el_p, pl_p,
         # this step on the all-bonded rows (FASTB, or QFAST while the halves are equal)
         fb = allb or (QFAST and qon and eqh)
         if MANY:
-            mean_stress(E, EI, PF, PI, MAT, off, adj, ctrl, dt, nch, fb)
+            mean_stress(E, EI, PF, PI, MAT, off, adj, ell, ctrl, dt, nch, fb)
         e_cont, e_fric, e_adh, e_rel, e_damp = pair_update(E, EI, PF, PI, MAT, KP, KR, QM,
                                                            ctrl, el_p, ad_p, fc_p, PS, dt, nch,
                                                            fb, qon)
