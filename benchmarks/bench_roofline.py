@@ -128,7 +128,9 @@ def twin_csr(off, adj, signed, src, R, RW, W):
 TWINS = {
     # kinematics: positions at both ends; normals and length updated; dr, dphi written
     "2 kinematics": dict(kind="ends", n="P", src=2, R=0, RW=3, W=2),
-    # mean stress, predictor sweep: dr of every pair of the element; its dsm written
+    # mean stress, predictor sweep: dr of every pair of the element; its dsm written (the pass
+    # reads an interior element's entries from its int32 row of ell, the twin from the CSR:
+    # the same bytes, and the offsets the pass reads for its 6-entry test)
     "3 mean stress, sweep 0": dict(kind="csr", adj=0, n="N", src=1, R=0, RW=0, W=1),
     # corrector sweep: the neighbours' predictors, its own; dsm written, sigma_zz updated
     "3 mean stress, sweep 1": dict(kind="csr", adj=1, n="N", src=1, R=1, RW=1, W=1),

@@ -117,6 +117,8 @@ def blocks(sizes, rounds, busy):
 
 POLICIES = {"spin 300000 (GNU default)": {"GOMP_SPINCOUNT": "300000"},
             "spin 10000": {"GOMP_SPINCOUNT": "10000"},
+            "spin 3000": {"GOMP_SPINCOUNT": "3000"},
+            "spin 1000": {"GOMP_SPINCOUNT": "1000"},
             "passive (mcaframe default)": {"OMP_WAIT_POLICY": "PASSIVE"}}
 
 
