@@ -101,7 +101,6 @@ def build_csr(n, pi, pj):
     return off, adj
 
 
-@nb.njit(cache=True)
 def build_ell(off, adj, nc):
     """The CSR adjacency of the elements with exactly ``nc`` entries (the interior of a
     close-packed body) as fixed-width rows (the ELLPACK layout), element-major:
@@ -112,18 +111,16 @@ def build_ell(off, adj, nc):
     0.8x its time from the CSR, serial, bit-identical.  (The same rows in the force gather of
     pass 7 made that pass 1.3x slower, so it keeps the CSR.)  An element with fewer or more
     entries gets pair 0 and itself, valid indices the pass never reads (it takes those
-    elements from the CSR).  48 bytes per element."""
+    elements from the CSR).  48 bytes per element.  NumPy, not Numba: it runs at neighbour
+    rebuilds only, and a Numba function here cost every cold start its compile."""
     n = off.shape[0] - 1
     ell = np.empty((2, n, nc), np.int32)
-    for i in range(n):
-        k0 = off[i]
-        full = off[i + 1] - k0 == nc
-        for k in range(nc):
-            if full:
-                p = adj[0, k0 + k]
-                ell[0, i, k] = p if p >= 0 else -p - 1
-                ell[1, i, k] = adj[1, k0 + k]
-            else:
-                ell[0, i, k] = 0
-                ell[1, i, k] = i
+    ell[0] = 0
+    ell[1] = np.arange(n, dtype=np.int32)[:, None]
+    full = np.flatnonzero(np.diff(off) == nc)
+    if full.size:
+        k = off[full][:, None] + np.arange(nc)
+        p = adj[0][k]
+        ell[0, full] = np.where(p >= 0, p, -p - 1)
+        ell[1, full] = adj[1][k]
     return ell
