@@ -88,9 +88,10 @@ def kinematics(E, PI, PF, KT, KR, ctrl, nch):
 def mean_stress(E, EI, PF, PI, MAT, off, adj, ell, ctrl, dt, nch, allb):
     """Pass 3: the mean-stress increment dsm_i of every element (block Jacobi, warm start): a
     predictor that assumes the neighbours' increments equal the element's own, then
-    ``n_iter - 1`` corrector sweeps.  An all-bonded interior element (NC entries) reads its
-    pairs and neighbours from the fixed-width rows ``ell`` (neighbours.build_ell: the CSR's
-    entries in the CSR's order, so the same sums in the same order as from the CSR)."""
+    ``n_iter - 1`` corrector sweeps.  UNIFORM and all bonded, an interior element (NC entries)
+    reads its pairs and neighbours from the fixed-width rows ``ell`` (neighbours.build_ell:
+    the CSR's entries in the CSR's order, so the same sums in the same order as from the
+    CSR)."""
     N = E.shape[1]
     n_iter = max(int(ctrl[C_NITER]), 1)
     G0, A0, R0, c0, k0, invR0, inv2G0, kd0, w0, iw0 = _consts(E, PF, MAT, ctrl, dt)[:10]
@@ -114,8 +115,8 @@ def mean_stress(E, EI, PF, PI, MAT, off, adj, ell, ctrl, dt, nch, allb):
                     k0_ = _u(off[i])
                     # all bonded and all NC neighbours (an interior element): loops of a
                     # constant trip count over one contiguous row of ell, which LLVM unrolls
-                    # (the body here, not in an inlined function: passing the state arrays
-                    # to one per element cost 40 ns an element)
+                    # (the body stays here: as an inline="always" helper taking the state
+                    # arrays the pass ran 7-8x slower, for a reason not established)
                     full = FASTP and allb and _u(off[i + 1]) - k0_ == NC
                     if it != 1 and full:
                         for k in range(NC):
