@@ -258,3 +258,61 @@ def test_a_lost_rrd_pair_record_leaves_its_frame_without_pair_state(tmp_path):
     rec, frames = _read_all(tmp_path / "bad.rrd")
     assert len(frames) == 6 and "damaged" in rec.notice
     assert [f["pairs"] is None for f in frames] == [False, False, False, True, False, False]
+
+
+def test_an_emptied_rrd_pair_checksum_is_damage_not_a_crash(tmp_path):
+    """A pair record whose ``pairs_crc`` / ``frame`` cells a damaged byte left empty (CI met one
+    with a random bit flip: the reader raised IndexError) is a damaged record: every frame still
+    reads with its own law state, and the notice says the file is damaged."""
+    import pathlib
+
+    import pyarrow as pa
+    import rerun as rr
+
+    from recording_helpers import RUN_INFO, make_run
+
+    from mcaframe.recorders.rerun_recorder import ENTITY_PAIRS, RerunRecorder
+
+    rng = np.random.default_rng(5)
+    snaps = make_run(n=30, frames=4)
+    for s in snaps:
+        s.elements["plasticity.kappa"] = rng.random(s.n_elements)
+        s.pairs["friction.psi"] = rng.random(len(s.pairs["pi"]))
+    src = tmp_path / "run.rrd"
+    r = RerunRecorder(pathlib.Path(src), {}, RUN_INFO)
+    for k, s in enumerate(snaps):
+        r.write(s)
+        if k == 1:      # a pair row with empty list cells, as damage can leave one
+            r._rec.log(ENTITY_PAIRS, rr.AnyValues(
+                pair_i=pa.array(s.pairs["pi"], pa.int32()), pair_j=pa.array(s.pairs["pj"], pa.int32()),
+                pair_state=pa.array(s.pairs["state"], pa.int8()),
+                frame=pa.array([], pa.int64()), pairs_crc=pa.array([], pa.uint32())))
+        r.flush()
+    r.close()
+    rec, frames = _read_all(src)
+    assert len(frames) == len(snaps)
+    assert rec.notice is not None and "damaged" in rec.notice
+    for f, s in zip(frames, snaps):
+        np.testing.assert_array_equal(f["fields"]["plasticity.kappa"],
+                                      s.elements["plasticity.kappa"].astype(np.float32))
+        assert f["pairs"] is not None
+        np.testing.assert_array_equal(f["pairs"]["friction.psi"],
+                                      s.pairs["friction.psi"].astype(np.float32))
+
+
+def test_an_mcap_that_lost_its_metadata_replays_elements_not_pairs(tmp_path):
+    """A damaged byte in the header record (found by fuzzing: byte 12, bit 5) loses the mcaframe
+    metadata, so the file reads as a foreign MCAP.  Its frames must still come from ``/elements``
+    -- not from the first point cloud, which may be ``/pairs`` (its 'elements' would be pairs)."""
+    src = tmp_path / "run.mcap"
+    snaps = _stateful_run(src, "mcap")
+    d = bytearray(src.read_bytes())
+    d[12] ^= 1 << 5
+    (tmp_path / "bad.mcap").write_bytes(bytes(d))
+    rec, frames = _read_all(tmp_path / "bad.mcap")
+    assert rec.notice is not None and "damaged" in rec.notice
+    assert len(frames) == len(snaps)
+    for f, s in zip(frames, snaps):
+        assert "pi" not in f["fields"] and len(f["fields"]["x"]) == s.n_elements
+        np.testing.assert_array_equal(f["fields"]["plasticity.kappa"],
+                                      s.elements["plasticity.kappa"].astype(np.float32))

@@ -146,7 +146,16 @@ def mcap_frames(rec) -> Iterator[Frame]:
                         pending_pairs[r.sequence] = _decode_pairs(r.data)
                     elif sname == "foxglove.PointCloud" and ch.message_encoding == "protobuf":
                         if elements_ch is None and (ch.topic == "/elements" or not ours):
-                            elements_ch = ch.id
+                            # a file without (readable) mcaframe metadata: its first point cloud,
+                            # unless it has an /elements channel -- an mcaframe file whose
+                            # metadata a damaged byte lost must not replay its /pairs as elements
+                            summ = rec.mcap_summary
+                            known = {**(summ.channels if summ is not None else {}), **channels}
+                            named = [c for c, cc in known.items() if cc.topic == "/elements"]
+                            if ch.topic == "/elements" or not named:
+                                elements_ch = ch.id
+                            else:
+                                elements_ch = named[0]
                         if ch.id != elements_ch:
                             continue
                         fields, t_ns = _decode_pointcloud(r.data, drop_z=ours)

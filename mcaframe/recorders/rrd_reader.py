@@ -35,6 +35,9 @@ def rrd_frames(rec) -> Iterator[Frame]:
             info["schema"] = ",".join(sorted(set(info["schema"].split(",")) - {""} | set(comps)))
         info["count"] += rb.num_rows
         if path == "/__properties/mcaframe":
+            if rb.num_rows == 0:
+                raise UserError("Rerun file whose mcaframe properties hold no row: damaged",
+                                file=str(rec.path))
             row = rb.to_pylist()[0]
             rec.metadata = {k: (v[0] if isinstance(v, list) and v else v) for k, v in row.items()
                             if not k.startswith("rerun.")}
@@ -53,6 +56,10 @@ def rrd_frames(rec) -> Iterator[Frame]:
         ids = rb.column(0).to_pylist()
         kind = {"/elements": "e", "/bonds": "b", "/pairs": "p"}[path]
         for i, rid in enumerate(ids):
+            if rid is None:          # a row without its id cannot be placed in logging order
+                rec.damaged_chunks.append({"offset": None, "bytes": 0, "steps": None})
+                rec.complete = False
+                continue
             rows.append((rid, kind, rb, i))
     if not any(k == "e" for _, k, _, _ in rows) and not rec.metadata.get("format", "").startswith("mcaframe"):
         raise UserError("Rerun file without an 'elements' entity: not a recording mcaframe can replay",
@@ -163,7 +170,8 @@ def rrd_frames(rec) -> Iterator[Frame]:
                 obj = json.loads(sj_text)
                 scalars = {k: (None if v is None else float(v)) for k, v in obj.items()
                            if k not in ("step", "time", "event")}
-        except (ValueError, TypeError, KeyError, AttributeError, pa.ArrowException) as e:
+        except (ValueError, TypeError, KeyError, IndexError, AttributeError, pa.ArrowException) as e:
+            # (IndexError: a list cell a damaged byte emptied, e.g. pairs_crc of length 0)
             if kind == "e" and (crc is not None or "crc32" in rb.schema.names):
                 # a frame with a checksum that does not even decode is a damaged frame
                 if number is None:          # it failed before it was counted
