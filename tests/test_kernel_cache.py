@@ -46,7 +46,8 @@ CHILD = textwrap.dedent("""
     k = it.kernel
     np.save({out!r}, np.concatenate([s.E.ravel(), s.PF.ravel()]))
     print(json.dumps({{"hits": sum(k.stats.cache_hits.values()) if hasattr(k, "stats") else -1,
-                      "misses": sum(k.stats.cache_misses.values()) if hasattr(k, "stats") else -1}}))
+                      "misses": sum(k.stats.cache_misses.values()) if hasattr(k, "stats") else -1,
+                      "shared": k.py_func.__globals__.get("_SHARED_FROM")}}))
 """)
 
 LAWS = {"plasticity": {"law": "wilkins", "yield_stress": 300e6, "hardening_modulus": 1e9},
@@ -75,6 +76,11 @@ def test_second_process_loads_kernel_from_disk_and_matches_in_memory_kernel(tmp_
     mem, c = _child(tmp_path, "mem", {"MCAFRAME_KERNEL_CACHE": "0"})
     assert np.isfinite(a).all()
     np.testing.assert_array_equal(a, b)
+    # the disk kernel takes its law-free passes from the shared module; the in-memory kernel
+    # compiles every pass itself: the same machine code, so the same bits
+    assert first["shared"] and first["shared"].startswith("mcaframe_kernel_core_"), first
+    assert len(list((tmp_path / "cache" / "kernels").glob("core_*.py"))) == 1
+    assert mem["shared"] is None
     np.testing.assert_array_equal(a, c)
 
 
@@ -159,3 +165,59 @@ def test_law_defined_in_a_function_falls_back_to_memory(tmp_path, monkeypatch):
         runs.append(it.sys.E[[L.EX, L.EY, L.ESM]].copy())
     assert np.isfinite(runs[1]).all()
     np.testing.assert_allclose(runs[1], runs[0], rtol=1e-12, atol=0)
+
+
+def test_law_free_passes_are_those_that_reach_no_law_function():
+    """The passes shared between law combinations (kernel._share) are exactly those from which
+    no law role is reachable through the module's globals, however deep the call chain."""
+    src = textwrap.dedent("""
+        import numba as nb
+        @nb.njit
+        def fric_fn(s, t, p):            # a law role (bound to a law's function)
+            return 0.0
+        @nb.njit
+        def helper(x):
+            return fric_fn(x, x, x)
+        @nb.njit
+        def deep(x):
+            return helper(x) + 1.0
+        @nb.njit
+        def pure(x):
+            return x * 2.0
+        @nb.njit
+        def uses_pure(x):
+            return pure(x)
+        @nb.njit
+        def loops_pure(x):
+            y = 0.0
+            for i in range(3):
+                y += pure(x)
+            return y
+        @nb.njit
+        def run_steps(x):
+            return deep(x) + uses_pure(x) + loops_pure(x) + fric_fn(x, x, x)
+    """)
+    g = {"__name__": "fake_kernel"}
+    exec(compile(src, "fake_kernel.py", "exec"), g)
+    assert K.law_free_passes(g, {"fric_fn"}) == ["loops_pure", "uses_pure"]
+    # with no law given, every function of the module that run_steps calls is law-free
+    assert K.law_free_passes(g, set()) == ["deep", "fric_fn", "loops_pure", "uses_pure"]
+
+
+def test_a_pass_that_calls_a_law_is_never_shared():
+    """With an adhesion law, the pair update (which calls the traction) stays in the law's own
+    module, while the kinematics and drift (which call no law) are taken from the shared one
+    (composing builds the modules; nothing is compiled here)."""
+    import mcaframe_plugins.laws.adhesion as adh
+
+    fns = {"traction": adh.dugdale_traction, "potential": adh.dugdale_potential}
+    k = K.compose(adhesion=fns, uniform=True)
+    g = k.py_func.__globals__
+    shared = g["_SHARED_FROM"]
+    assert shared.startswith("mcaframe_kernel_core_")
+    for name in ("kinematics", "drift", "gather_kick"):
+        assert g[name].py_func.__module__ == shared, name
+    assert g["pair_update"].py_func.__module__ == g["__name__"]
+    # the shared module holds no law: its namespace does not bind the adhesion law
+    assert g["trac_fn"] is adh.dugdale_traction
+    assert g["kinematics"].py_func.__globals__.get("trac_fn") is not adh.dugdale_traction

@@ -178,10 +178,11 @@ _STATE_SLOTS = (("plasticity", "element", "PL_E0", "PL_E1"),
 
 
 def _config(fams, many, parallel, secant, uniform, imports: dict | None, cache: bool,
-            rows=(), variant=(False, False, False)) -> str:
+            rows=(), variant=(False, False, False), laws: bool = True) -> str:
     """The configuration block: flags, and the law functions (imported, or taken from the
     namespace entry ``_LAWS`` for the in-memory fallback).  ``variant``: (quiet steps, their
-    all-bonded rows, float32 pair arithmetic), see :func:`compose`."""
+    all-bonded rows, float32 pair arithmetic), see :func:`compose`.  ``laws=False``: the flags
+    alone, every role left at the template's default (the law-free module, :func:`_share`)."""
     on = {f: fams[f] is not None for f in fams}
     fric_state = _has(fams, "friction", "limit_state")
     lines = [_BEGIN + " (written by mcaframe.kernel.compose)",
@@ -192,7 +193,7 @@ def _config(fams, many, parallel, secant, uniform, imports: dict | None, cache: 
              f"QUIET_ROWS = {variant[1]}", f"PAIR32 = {variant[2]}"]
     lines += _state_lines(rows)
     for fam, role, fname in _ROLES:
-        if not _has(fams, fam, fname):
+        if not laws or not _has(fams, fam, fname):
             continue
         if imports is not None:
             mod, name = imports[role]
@@ -249,6 +250,98 @@ def cache_dir() -> Path:
 
 
 def _build(fams, many, parallel, secant, uniform, rows=(), variant=(False, False, False)):
+    """``run_steps`` of the kernel module for these laws and switches, its law-free passes
+    taken from the shared module of the same switches (:func:`_share`)."""
+    kern = _build_module(fams, many, parallel, secant, uniform, rows, variant)
+    _share(kern, fams, many, parallel, secant, uniform, rows, variant)
+    return kern
+
+
+def _cache_key(source: str, extra_files=()) -> str:
+    """The disk-cache name part of a generated module: its source, the project modules the
+    template imports, the files in ``extra_files`` (laws and what they reach), Numba and Python."""
+    h = hashlib.sha256(source.encode())
+    h.update(Path(_layout.__file__).read_bytes())
+    h.update(Path(_control.__file__).read_bytes())
+    for core_law in (_hooke, _return_map):      # the template's default law functions
+        h.update(Path(core_law.__file__).read_bytes())
+    for path in sorted(extra_files):
+        h.update(path.encode())
+        h.update(Path(path).read_bytes())
+    h.update(nb.__version__.encode())
+    h.update(sys.version.encode())
+    return h.hexdigest()[:20]
+
+
+def _share(kern, fams, many, parallel, secant, uniform, rows, variant) -> None:
+    """Rebind the passes of ``kern``'s module that reach no law function to the same passes of
+    one law-free module per set of switches (the template with this configuration block less
+    its law imports), so that they compile once for every law combination with these switches
+    and are cached on disk apart from the laws.
+
+    An edited law (or a new law of a family that is on) then recompiles only the passes that
+    call a law -- for a plugin author's loop (``benchmarks/bench_compile.py``, case
+    ``edit-loop``) the pair update, not the kinematics, mean stress, drift and force gather.
+    Correctness: a pass moved here reaches (through the module's globals, transitively) no
+    role that a law gives, and every other global it reaches is the same in both modules --
+    the same template, the same switches; the roles a law does not give keep the template's
+    defaults in both.  The machine code is the same, so the trajectory is bit-identical
+    (tests/test_kernel_cache.py).  ``MCAFRAME_KERNEL_CACHE=0`` or an unusable disk cache: no
+    sharing (the module compiles all its passes, as before)."""
+    if os.environ.get("MCAFRAME_KERNEL_CACHE", "1") == "0" or os.environ.get(
+            "MCAFRAME_SHARE_PASSES", "1") == "0":
+        return
+    g = kern.py_func.__globals__             # the kernel module's namespace
+    if g.get("_SHARED_FROM") is not None:
+        return
+    law_roles = {role for fam, role, fname in _ROLES if _has(fams, fam, fname)}
+    free = law_free_passes(g, law_roles)
+    if not free:
+        return
+    source = _specialise(_template.source(), _config(fams, many, parallel, secant, uniform,
+                                                     {}, True, rows, variant, laws=False))
+    shared = _load_cached("core_" + _cache_key(source), source)
+    if shared is None:
+        return
+    sg = shared.py_func.__globals__
+    for name in free:
+        g[name] = sg[name]
+    g["_SHARED_FROM"] = sg["__name__"]
+
+
+def law_free_passes(g: dict, law_roles) -> list[str]:
+    """The jitted functions that ``run_steps`` of the module namespace ``g`` calls and that
+    reach none of ``law_roles`` (globals bound to a law's functions) or ``_LAWS``, followed
+    through the globals and the functions of this module they name."""
+    def names(code):
+        out = set(code.co_names)
+        for c in code.co_consts:
+            if hasattr(c, "co_names"):
+                out |= names(c)
+        return out
+
+    memo: dict[str, bool] = {}
+    here = g["__name__"]
+
+    def reaches(fname, stack=()):
+        if fname in memo:
+            return memo[fname]
+        py = getattr(g.get(fname), "py_func", None)
+        hit = False
+        if py is not None and py.__module__ == here and fname not in stack:
+            for n in names(py.__code__):
+                if n in law_roles or n == "_LAWS" or reaches(n, stack + (fname,)):
+                    hit = True
+                    break
+        memo[fname] = hit
+        return hit
+
+    top = names(g["run_steps"].py_func.__code__)
+    return sorted(n for n in top if getattr(g.get(n), "py_func", None) is not None
+                  and g[n].py_func.__module__ == here and n not in law_roles and not reaches(n))
+
+
+def _build_module(fams, many, parallel, secant, uniform, rows=(), variant=(False, False, False)):
     template = _template.source()
     fns = {role: fams[fam][fname] for fam, role, fname in _ROLES if _has(fams, fam, fname)}
     imports = {role: _importable(fn) for role, fn in fns.items()}
@@ -256,17 +349,7 @@ def _build(fams, many, parallel, secant, uniform, rows=(), variant=(False, False
     if use_disk:
         source = _specialise(template, _config(fams, many, parallel, secant, uniform, imports, True,
                                                rows, variant))
-        h = hashlib.sha256(source.encode())
-        h.update(Path(_layout.__file__).read_bytes())
-        h.update(Path(_control.__file__).read_bytes())
-        for core_law in (_hooke, _return_map):      # the template's default law functions
-            h.update(Path(core_law.__file__).read_bytes())
-        for path in sorted(_source_files(fns.values())):
-            h.update(path.encode())
-            h.update(Path(path).read_bytes())
-        h.update(nb.__version__.encode())
-        h.update(sys.version.encode())
-        name = "step_" + h.hexdigest()[:20]
+        name = "step_" + _cache_key(source, _source_files(fns.values()))
         kern = _load_cached(name, source)
         if kern is not None:
             return kern
