@@ -22,6 +22,13 @@ Caching, in two levels:
   file (Numba's own cache checks only the timestamp of the file that holds the kernel, not of
   what it calls).  Not covered: Numba options set by environment variables (NUMBA_OPT, ...).
   Old files are not removed; deleting the folder is safe.
+* shared passes: the passes that call no law function (drift, kinematics, mean stress, force
+  gather, ... -- :func:`law_free_passes` finds them by following each pass's globals) are
+  taken from ``<cache>/kernels/core_<hash>.py``, the template with the same switches and no
+  law imports, whose hash covers no law file.  Every law combination with the same switches
+  shares them, so a new or edited law compiles only the passes that call a law (a plugin
+  author's ``check_law`` after an edit: 15.5 s before, 6.4 s with them, 2026-12-25).
+  ``MCAFRAME_SHARE_PASSES=0`` turns this off.
 
 ``<cache>`` is ``$MCAFRAME_CACHE_DIR``, else ``$XDG_CACHE_HOME/mcaframe``, else
 ``~/.cache/mcaframe``.  ``MCAFRAME_KERNEL_CACHE=0`` turns the disk cache off.  A law whose
