@@ -205,6 +205,8 @@ def test_momentum_reaction_balance(low):
     assert abs(fd.mean() + ff.mean()) < 0.05 * peak
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 def test_parallel_kernel_with_all_laws_matches_serial_and_resumes(tmp_path):
     """The main job runs on the parallel kernel with all five families on.  Over a short piece
     of the pass the parallel state equals the serial one to 1e-12 relative (the kernels do the

@@ -10,6 +10,7 @@ friction switched on, so that every branch of the step is exercised.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from mcaframe import layout as L
 from mcaframe.kernel import C_ALLB, C_LX
@@ -45,6 +46,8 @@ def _pair(make_periodic_strip, make_integrator, laws):
     return out
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 def test_general_path_equals_constant_coefficient_path(make_periodic_strip, make_integrator):
     laws = {k: LAWS[k] for k in ("plasticity", "friction")}
     (a, ia), (b, ib) = _pair(make_periodic_strip, make_integrator, laws)
@@ -78,6 +81,8 @@ def test_all_bonded_elastic_loop_equals_general_path(make_periodic_strip, make_i
     np.testing.assert_allclose(ib.acc[L.ADAMP], ia.acc[L.ADAMP], rtol=1e-9)
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 def test_both_paths_break_the_same_bonds_at_the_same_step(make_periodic_strip, make_integrator):
     """Fracture is a threshold, so after the first breaks round-off differences may flip later
     ones; the first breaking step and its bonds must agree."""

@@ -118,6 +118,8 @@ def test_elastic_paths_agree(reference, variant):
     assert_balance(it, 1e-3)
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 @pytest.mark.parametrize("contact_loops", [False, True], ids=["all_bonded", "contact_loops"])
 def test_parallel_elastic_equals_serial(reference, contact_loops):
     """The parallel elastic kernel (2 threads; the all-bonded rows and the contact-state
@@ -235,6 +237,8 @@ ALL_LAWS = {   # the asperity recipe's five families (its kernels, serial and pa
 }
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 def test_parallel_all_laws_equals_serial():
     """All five families on, a strong shear that yields and breaks bonds: the parallel state
     equals the serial one (same arithmetic per element and pair), the same bonds break."""
@@ -288,6 +292,8 @@ def test_recipe_key_precision(precision, e_type, p_type, tmp_path):
         load_recipe(recipe, ['run.precision="float16"']).run_options()
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 def test_float32_pair_runs_state_their_length_resolution(tmp_path):
     """A run with float32 pair state says in summary.json what its energy balance cannot see:
     the spacing of float32 numbers at *its* element size (here 40 um, not the default 25 um),

@@ -88,6 +88,8 @@ def installed(tmp_path_factory):
     return tmp, src, site
 
 
+# slow: compiles a kernel variant no default test uses (about 40-110 s cold on 2 cores)
+@pytest.mark.slow
 def test_template_installs_lists_conforms_runs_and_recompiles(installed):
     tmp, src, site = installed
     cache = tmp / "cache"
