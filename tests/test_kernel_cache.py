@@ -78,8 +78,10 @@ def test_second_process_loads_kernel_from_disk_and_matches_in_memory_kernel(tmp_
     np.testing.assert_array_equal(a, b)
     # the disk kernel takes its law-free passes from the shared module; the in-memory kernel
     # compiles every pass itself: the same machine code, so the same bits
-    assert first["shared"] and first["shared"].startswith("mcaframe_kernel_core_"), first
-    assert len(list((tmp_path / "cache" / "kernels").glob("core_*.py"))) == 1
+    names = first["shared"].split(",")
+    assert names and all(n.startswith("mcaframe_kernel_core_") for n in names), first
+    files = {f.stem for f in (tmp_path / "cache" / "kernels").glob("core_*.py")}
+    assert files == {n[len("mcaframe_kernel_"):] for n in names}
     assert mem["shared"] is None
     np.testing.assert_array_equal(a, c)
 
@@ -213,11 +215,46 @@ def test_a_pass_that_calls_a_law_is_never_shared():
     fns = {"traction": adh.dugdale_traction, "potential": adh.dugdale_potential}
     k = K.compose(adhesion=fns, uniform=True)
     g = k.py_func.__globals__
-    shared = g["_SHARED_FROM"]
-    assert shared.startswith("mcaframe_kernel_core_")
+    shared = g["_SHARED_FROM"].split(",")
+    assert all(n.startswith("mcaframe_kernel_core_") for n in shared)
     for name in ("kinematics", "drift", "gather_kick"):
-        assert g[name].py_func.__module__ == shared, name
+        assert g[name].py_func.__module__ in shared, name
+        # and it reaches the same bindings there as in the law's own module
+        src = g[name].py_func.__globals__
+        assert K.reached_globals(src, name) == K.reached_globals(g, name)
     assert g["pair_update"].py_func.__module__ == g["__name__"]
     # the shared module holds no law: its namespace does not bind the adhesion law
     assert g["trac_fn"] is adh.dugdale_traction
     assert g["kinematics"].py_func.__globals__.get("trac_fn") is not adh.dugdale_traction
+
+
+def test_reached_globals_tell_apart_what_changes_the_code():
+    """The test by which a pass is taken from another module: the same bindings compare equal
+    (values by value, functions of the module by name), a changed switch or a different
+    function behind a name does not."""
+    src = textwrap.dedent("""
+        import numba as nb
+        import numpy as np
+        FLAG = {flag}
+        ONE = np.float32(1.0)
+        @nb.njit
+        def a(x):
+            return x
+        @nb.njit
+        def b(x):
+            return -x
+        h = {h}
+        @nb.njit
+        def p(x):
+            return h(x) * ONE if FLAG else x
+    """)
+
+    def ns(flag, h):
+        g = {"__name__": f"fake_{flag}_{h}"}
+        exec(compile(src.format(flag=flag, h=h), "fake.py", "exec"), g)
+        return g
+
+    base = K.reached_globals(ns(True, "a"), "p")
+    assert K.reached_globals(ns(True, "a"), "p") == base
+    assert K.reached_globals(ns(False, "a"), "p") != base
+    assert K.reached_globals(ns(True, "b"), "p") != base

@@ -299,34 +299,90 @@ def _share(kern, fams, many, parallel, secant, uniform, rows, variant) -> None:
             "MCAFRAME_SHARE_PASSES", "1") == "0":
         return
     g = kern.py_func.__globals__             # the kernel module's namespace
-    if g.get("_SHARED_FROM") is not None:
+    if "_SHARED_FROM" in g:
         return
     law_roles = {role for fam, role, fname in _ROLES if _has(fams, fam, fname)}
     free = law_free_passes(g, law_roles)
     if not free:
         return
-    source = _specialise(_template.source(), _config(fams, many, parallel, secant, uniform,
-                                                     {}, True, rows, variant, laws=False))
-    shared = _load_cached("core_" + _cache_key(source), source)
-    if shared is None:
-        return
-    sg = shared.py_func.__globals__
-    for name in free:
-        g[name] = sg[name]
-    g["_SHARED_FROM"] = sg["__name__"]
+    template = _template.source()
+    # first choice: the module with every family off (shared by all law combinations with the
+    # other switches equal), for the passes whose reached globals have the same values there;
+    # the rest from the module with exactly these switches
+    off = {f: None for f in fams}
+    sources = [_specialise(template, _config(off, many, parallel, False, uniform, {}, True, (),
+                                             variant, laws=False)),
+               _specialise(template, _config(fams, many, parallel, secant, uniform, {}, True,
+                                             rows, variant, laws=False))]
+    left = list(free)
+    used = []
+    for source in dict.fromkeys(sources):          # (the same text once)
+        if not left:
+            break
+        shared = _load_cached("core_" + _cache_key(source), source)
+        if shared is None:
+            return
+        sg = shared.py_func.__globals__
+        take = [n for n in left if reached_globals(sg, n) == reached_globals(g, n)]
+        for name in take:
+            g[name] = sg[name]
+        if take:
+            used.append(sg["__name__"])
+        left = [n for n in left if n not in take]
+    g["_SHARED_FROM"] = ",".join(used)           # the modules its passes come from
+
+
+def reached_globals(g: dict, fname: str) -> dict:
+    """Every global that the function ``fname`` of the module namespace ``g`` reaches,
+    transitively through this module's functions, with what it is bound to: a function of this
+    module by its name (and followed), a bool, number, string or NumPy scalar by its value,
+    anything else by its identity.  Two modules in which a function reaches the same bindings
+    compile it to the same code -- the test by which :func:`_share` takes a pass from another
+    module.  (Identity is conservative: an equal but distinct object is a difference.)"""
+    import numpy as np
+
+    here = g["__name__"]
+    out: dict = {}
+    stack = [fname]
+    seen = set()
+    while stack:
+        f = stack.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        py = g[f].py_func
+        for n in sorted(_code_names(py.__code__)):
+            if n not in g:
+                out[n] = ("missing",)
+                continue
+            v = g[n]
+            p = getattr(v, "py_func", None)
+            if p is not None and p.__module__ == here:
+                out[n] = ("function", p.__qualname__)
+                stack.append(n)
+            elif v is None or isinstance(v, (bool, int, float, str)):
+                out[n] = ("value", type(v).__name__, v)
+            elif isinstance(v, np.generic):
+                out[n] = ("value", type(v).__name__, v.item())
+            else:
+                out[n] = ("object", id(v))
+    return out
+
+
+def _code_names(code) -> set:
+    """The global (and attribute) names a code object and the code objects it holds use."""
+    out = set(code.co_names)
+    for c in code.co_consts:
+        if hasattr(c, "co_names"):
+            out |= _code_names(c)
+    return out
 
 
 def law_free_passes(g: dict, law_roles) -> list[str]:
     """The jitted functions that ``run_steps`` of the module namespace ``g`` calls and that
     reach none of ``law_roles`` (globals bound to a law's functions) or ``_LAWS``, followed
     through the globals and the functions of this module they name."""
-    def names(code):
-        out = set(code.co_names)
-        for c in code.co_consts:
-            if hasattr(c, "co_names"):
-                out |= names(c)
-        return out
-
+    names = _code_names
     memo: dict[str, bool] = {}
     here = g["__name__"]
 
