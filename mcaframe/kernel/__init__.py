@@ -28,6 +28,9 @@ Caching, in two levels:
   law imports, whose hash covers no law file.  Every law combination with the same switches
   shares them, so a new or edited law compiles only the passes that call a law (a plugin
   author's ``check_law`` after an edit: 15.5 s before, 6.4 s with them, 2026-12-25).
+  A pass is taken first from the module with every law family off (shared by all law
+  combinations), where :func:`reached_globals` finds every global it reaches bound alike,
+  else from the module with exactly the kernel's switches.
   ``MCAFRAME_SHARE_PASSES=0`` turns this off.
 
 ``<cache>`` is ``$MCAFRAME_CACHE_DIR``, else ``$XDG_CACHE_HOME/mcaframe``, else
@@ -282,9 +285,10 @@ def _cache_key(source: str, extra_files=()) -> str:
 
 def _share(kern, fams, many, parallel, secant, uniform, rows, variant) -> None:
     """Rebind the passes of ``kern``'s module that reach no law function to the same passes of
-    one law-free module per set of switches (the template with this configuration block less
-    its law imports), so that they compile once for every law combination with these switches
-    and are cached on disk apart from the laws.
+    a law-free module (the template with every family off, or with this configuration block
+    less its law imports), so that they compile once for every law combination and are cached
+    on disk apart from the laws.  Each pass is taken from a module only where
+    :func:`reached_globals` gives the same bindings as in ``kern``'s own module.
 
     An edited law (or a new law of a family that is on) then recompiles only the passes that
     call a law -- for a plugin author's loop (``benchmarks/bench_compile.py``, case
