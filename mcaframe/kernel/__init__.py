@@ -293,10 +293,10 @@ def _share(kern, fams, many, parallel, secant, uniform, rows, variant) -> None:
     An edited law (or a new law of a family that is on) then recompiles only the passes that
     call a law -- for a plugin author's loop (``benchmarks/bench_compile.py``, case
     ``edit-loop``) the pair update, not the kinematics, mean stress, drift and force gather.
-    Correctness: a pass moved here reaches (through the module's globals, transitively) no
-    role that a law gives, and every other global it reaches is the same in both modules --
-    the same template, the same switches; the roles a law does not give keep the template's
-    defaults in both.  The machine code is the same, so the trajectory is bit-identical
+    Correctness: a pass taken from another module reaches no role that a law gives, and
+    every global it reaches, transitively, is bound alike in both modules (checked for each
+    pass by :func:`reached_globals`, not assumed from the switches).  The same template with
+    the same bindings compiles to the same machine code, so the trajectory is bit-identical
     (tests/test_kernel_cache.py).  ``MCAFRAME_KERNEL_CACHE=0`` or an unusable disk cache: no
     sharing (the module compiles all its passes, as before)."""
     if os.environ.get("MCAFRAME_KERNEL_CACHE", "1") == "0" or os.environ.get(
@@ -383,29 +383,15 @@ def _code_names(code) -> set:
 
 
 def law_free_passes(g: dict, law_roles) -> list[str]:
-    """The jitted functions that ``run_steps`` of the module namespace ``g`` calls and that
-    reach none of ``law_roles`` (globals bound to a law's functions) or ``_LAWS``, followed
-    through the globals and the functions of this module they name."""
-    names = _code_names
-    memo: dict[str, bool] = {}
+    """The jitted functions of the module namespace ``g`` that its ``run_steps`` calls and that
+    reach none of ``law_roles`` (globals bound to a law's functions) or ``_LAWS``, transitively
+    through the module's functions (:func:`reached_globals`)."""
     here = g["__name__"]
-
-    def reaches(fname, stack=()):
-        if fname in memo:
-            return memo[fname]
-        py = getattr(g.get(fname), "py_func", None)
-        hit = False
-        if py is not None and py.__module__ == here and fname not in stack:
-            for n in names(py.__code__):
-                if n in law_roles or n == "_LAWS" or reaches(n, stack + (fname,)):
-                    hit = True
-                    break
-        memo[fname] = hit
-        return hit
-
-    top = names(g["run_steps"].py_func.__code__)
+    bad = set(law_roles) | {"_LAWS"}
+    top = _code_names(g["run_steps"].py_func.__code__)
     return sorted(n for n in top if getattr(g.get(n), "py_func", None) is not None
-                  and g[n].py_func.__module__ == here and n not in law_roles and not reaches(n))
+                  and g[n].py_func.__module__ == here and n not in bad
+                  and not bad & reached_globals(g, n).keys())
 
 
 def _build_module(fams, many, parallel, secant, uniform, rows=(), variant=(False, False, False)):

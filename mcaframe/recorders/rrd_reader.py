@@ -35,9 +35,10 @@ def rrd_frames(rec) -> Iterator[Frame]:
             info["schema"] = ",".join(sorted(set(info["schema"].split(",")) - {""} | set(comps)))
         info["count"] += rb.num_rows
         if path == "/__properties/mcaframe":
-            if rb.num_rows == 0:
-                raise UserError("Rerun file whose mcaframe properties hold no row: damaged",
-                                file=str(rec.path))
+            if rb.num_rows == 0:        # emptied by damage: the frames carry their own checks
+                rec.damaged_chunks.append({"offset": None, "bytes": 0, "steps": None})
+                rec.complete = False
+                continue
             row = rb.to_pylist()[0]
             rec.metadata = {k: (v[0] if isinstance(v, list) and v else v) for k, v in row.items()
                             if not k.startswith("rerun.")}
