@@ -264,6 +264,7 @@ LABELS = {
     "mca_all": "mcaframe, all 5 families on, none acting",
     "mca_all_full": "  the same, quiet steps off",
     "bare": "bare 6-bond kernel (bench_core)",
+    "bare_par": "  the same, prange build on 1 thread",
 }
 
 
@@ -274,9 +275,12 @@ class McaVariant:
     def __init__(self, kind, n, par, threads):
         self.threads = threads
         nb.set_num_threads(threads)
-        if kind == "bare":
+        if kind in ("bare", "bare_par"):
             it = bc.mca_integrator(n, {}, par)          # only for its dt
-            self.obj = bc.Bare(bc.block(n), par, it.dt)
+            # (bare_par: the prange build of the same loops, run on one thread: Numba's parfor
+            # lowering compiles the pair loop faster than the plain loop, so the bare kernel's
+            # 2-thread figure is more than twice its serial one)
+            self.obj = bc.Bare(bc.block(n), par or kind == "bare_par", it.dt)
             self.n = self.obj.n
         else:
             laws = bc.LAWS["elastic"] if kind == "mca_elastic" else ALL_ON
@@ -387,6 +391,8 @@ def main(argv=None):
         for kind in ("mca_elastic", "mca_all", "mca_all_full", "bare"):
             for p in pars:
                 variants[(kind, p)] = McaVariant(kind, args.n, p > 1, p)
+        if 1 in pars:
+            variants[("bare_par", 1)] = McaVariant("bare_par", args.n, False, 1)
         print(f"mcaframe kernels ready in {time.perf_counter() - t:.1f} s "
               f"(compiled, or loaded from the kernel cache)")
 
@@ -413,11 +419,14 @@ def main(argv=None):
     hdr = f"{'':44}" + "".join(f"{f'{p} rank/thr':>24}" for p in pars)
     print(hdr)
     order = [s for s in LMP_STYLES] + ["mca_elastic", "mca_all", "mca_all_full", "bare"]
-    for kind in order:
+    for kind in order + ["bare_par"]:
         if (kind, pars[0]) not in variants:
             continue
         row = f"{LABELS[kind]:44}"
         for p in pars:
+            if (kind, p) not in res:
+                row += " " * 24
+                continue
             r = res[(kind, p)]
             cell = f"{_fmt(med[(kind, p)])} [{_fmt(min(r)).strip()}-{_fmt(max(r)).strip()}]"
             row += cell.rjust(24)
@@ -467,6 +476,14 @@ def main(argv=None):
         print(f"  speed-up of {pars[1]} over {pars[0]} ranks/threads: " + ", ".join(
             f"{kind} {med[(kind, pars[1])] / med[(kind, pars[0])]:.2f}"
             for kind in order if (kind, pars[0]) in variants))
+    if ("bare_par", 1) in med and ("bare", 1) in med:
+        extra = "".join(f"; bare on {p} threads / its prange build on 1: "
+                        f"{med[('bare', p)] / med[('bare_par', 1)]:.2f}"
+                        for p in pars if p > 1 and ("bare", p) in med)
+        print(f"  bare kernel, prange build / serial build, both on 1 thread: "
+              f"{med[('bare_par', 1)] / med[('bare', 1)]:.2f}{extra}")
+        print(f"  elastic block / bare kernel's prange build on 1 thread: "
+              f"{ratio('mca_elastic', 'bare_par', 1):.2f}")
     if "mcaframe" not in args.skip:
         try:
             print(f"numba threading layer: {nb.threading_layer()}, OMP_WAIT_POLICY="
