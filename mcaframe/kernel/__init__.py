@@ -325,7 +325,9 @@ def _share(kern, fams, many, parallel, secant, uniform, rows, variant) -> None:
             break
         shared = _load_cached("core_" + _cache_key(source), source)
         if shared is None:
-            return
+            # (no disk module: the passes not yet taken stay this module's own; those taken
+            # were checked one by one, and _SHARED_FROM still names where they came from)
+            break
         sg = shared.py_func.__globals__
         take = [n for n in left if reached_globals(sg, n) == reached_globals(g, n)]
         for name in take:
